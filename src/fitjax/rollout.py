@@ -1,0 +1,70 @@
+"""Compiled, vectorised episodes of a policy in an MJX environment."""
+
+from __future__ import annotations
+
+import functools
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+# A policy maps (params, obs, key) -> action for one unbatched observation.
+Policy = Callable[[Any, jax.Array, jax.Array], jax.Array]
+
+
+@struct.dataclass
+class Trajectory:
+    """Transitions of ``num_envs`` episodes: arrays are ``[num_envs, horizon, ...]``."""
+
+    obs: jax.Array  # observation before each action
+    actions: jax.Array
+    rewards: jax.Array
+    next_obs: jax.Array
+    returns: jax.Array  # [num_envs], sum of rewards
+
+
+def episode(env, policy: Policy, params: Any, key: jax.Array) -> Trajectory:
+    """One episode of ``env.horizon`` steps (``lax.scan``); pure, so it can sit inside jit/vmap."""
+    reset_key, act_key = jax.random.split(key)
+    state = env.reset(reset_key)
+
+    def body(state, step_key):
+        action = policy(params, state.obs, step_key)
+        next_state = env.step(state, action)
+        out = (state.obs, action, next_state.reward, next_state.obs)
+        return next_state, out
+
+    _, (obs, actions, rewards, next_obs) = jax.lax.scan(
+        body, state, jax.random.split(act_key, env.horizon)
+    )
+    return Trajectory(obs=obs, actions=actions, rewards=rewards, next_obs=next_obs,
+                      returns=jnp.sum(rewards))
+
+
+def batched_episodes(env, policy: Policy, params: Any, key: jax.Array, num_envs: int) -> Trajectory:
+    """``num_envs`` independent episodes in parallel (``vmap``); pure."""
+    keys = jax.random.split(key, num_envs)
+    return jax.vmap(lambda k: episode(env, policy, params, k))(keys)
+
+
+@functools.partial(jax.jit, static_argnames=("env", "policy", "num_envs"))
+def rollout(env, policy: Policy, params: Any, key: jax.Array, num_envs: int = 1) -> Trajectory:
+    """Compiled rollout: ``lax.scan`` over the horizon, ``vmap`` over ``num_envs`` environments.
+
+    ``env`` and ``policy`` are static (hashed by identity), so reuse the same objects to avoid
+    recompiling.
+    """
+    return batched_episodes(env, policy, params, key, num_envs)
+
+
+def uniform_random_policy(env) -> Policy:
+    """The policy PETS uses for its first rollout: uniform in the action bounds."""
+    low = jnp.asarray(env.action_low)
+    high = jnp.asarray(env.action_high)
+
+    def policy(params, obs, key):
+        del params, obs
+        return jax.random.uniform(key, low.shape, jnp.float32, low, high)
+
+    return policy

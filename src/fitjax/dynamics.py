@@ -1,0 +1,423 @@
+"""PETS probabilistic-ensemble (PE) dynamics model, as compiled JAX.
+
+``E`` fully connected swish networks, stacked on a leading member axis and applied with
+batched ``einsum``, each predicting the mean and log-variance of the next-state *delta*
+(``next_obs - obs``) from standardised ``concat(preprocess(obs), action)``.  Log-variances
+are soft-bounded by learned per-dimension ``max``/``min`` exactly as PETS does.  Training
+follows PETS's ``BNN.train``: standardisation refitted on the training rows before every
+call, one bootstrap resample per member drawn per call and reshuffled each epoch,
+minibatches of ``batch_size`` (final partial batch masked), Adam on the summed member losses
+plus per-layer L2 decay and the bound penalty.  The data live in a fixed-capacity
+:class:`fitjax.buffer.Buffer` and the minibatch loop has a traced trip count, so nothing
+recompiles as the buffer fills.
+
+For the planner, :func:`make_ensemble` returns ``dynamics_model(state) -> DynamicsModel``
+whose ``predict`` implements TS-inf: particle ``p`` is bound to member ``p % E``.
+
+Deviations from PETS, all small: the learned log-variance bounds are shared by the members
+(as in PETS, shape ``[O]``) rather than stacked per member; the standardisation floor is
+relative (``std < 1e-6 (1 + |mean|)`` -> 1) instead of PETS's absolute ``1e-12``, because a
+constant float32 feature has a rounding-noise std of ~1e-7 that would otherwise be blown up.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from fitjax.buffer import Buffer
+
+__all__ = [
+    "DynamicsModel",
+    "Ensemble",
+    "EnsembleConfig",
+    "EnsembleState",
+    "make_ensemble",
+    "masked_standardization",
+    "soft_bound_logvar",
+]
+
+
+@struct.dataclass
+class DynamicsModel:
+    """A model for the planner: ``predict(params, obs[P,O], act[P,A], key) -> next_obs[P,O]``
+    for ``P`` particles of one candidate sequence at one time step. ``predict`` is static
+    (hashed by identity), so build it once and reuse it to avoid recompiling."""
+
+    predict: Callable = struct.field(pytree_node=False)
+    params: Any
+
+
+_PRECISIONS = ("float32", "bfloat16")
+
+
+@dataclasses.dataclass(frozen=True)
+class EnsembleConfig:
+    """Static settings of the PE model (defaults: PETS Reacher)."""
+
+    num_members: int = 5
+    hidden_sizes: tuple[int, ...] = (200, 200, 200, 200)
+    # One per layer, input -> output: len(hidden_sizes) + 1 values.
+    weight_decays: tuple[float, ...] = (2.5e-4, 5e-4, 5e-4, 5e-4, 7.5e-4)
+    learning_rate: float = 7.5e-4
+    epochs: int = 5
+    batch_size: int = 32
+    holdout_fraction: float = 0.0
+    # "float32": exact float32 matmuls (Precision.HIGHEST, so GPUs do not silently use TF32);
+    # "bfloat16": bf16 matmul inputs with float32 accumulation. Params stay float32 either way.
+    precision: str = "float32"
+    max_logvar_init: float = 0.5
+    min_logvar_init: float = -10.0
+    logvar_bound_penalty: float = 0.01
+
+    def __post_init__(self):
+        object.__setattr__(self, "hidden_sizes", tuple(int(h) for h in self.hidden_sizes))
+        object.__setattr__(self, "weight_decays", tuple(float(d) for d in self.weight_decays))
+        if self.num_members < 1:
+            raise ValueError(f"num_members must be >= 1, got {self.num_members}")
+        if any(h < 1 for h in self.hidden_sizes):
+            raise ValueError(f"hidden_sizes must be positive, got {self.hidden_sizes}")
+        if len(self.weight_decays) != len(self.hidden_sizes) + 1:
+            raise ValueError(
+                f"weight_decays needs one value per layer (len(hidden_sizes) + 1 = "
+                f"{len(self.hidden_sizes) + 1}), got {len(self.weight_decays)}: "
+                f"{self.weight_decays}"
+            )
+        if any(d < 0 for d in self.weight_decays):
+            raise ValueError(f"weight_decays must be >= 0, got {self.weight_decays}")
+        if self.epochs < 0:
+            raise ValueError(f"epochs must be >= 0, got {self.epochs}")
+        if self.batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
+        if not 0.0 <= self.holdout_fraction < 1.0:
+            raise ValueError(f"holdout_fraction must be in [0, 1), got {self.holdout_fraction}")
+        if self.precision not in _PRECISIONS:
+            raise ValueError(f"precision must be one of {_PRECISIONS}, got {self.precision!r}")
+        if not self.min_logvar_init < self.max_logvar_init:
+            raise ValueError("min_logvar_init must be < max_logvar_init")
+        if self.learning_rate <= 0:
+            raise ValueError(f"learning_rate must be > 0, got {self.learning_rate}")
+
+
+@struct.dataclass
+class EnsembleState:
+    """Everything that changes: network params, Adam state, input standardisation.
+
+    ``params = {"layers": ({"w": [E, in, out], "b": [E, out]}, ...),
+    "max_logvar": [O], "min_logvar": [O]}`` (bounds shared by the members, as in PETS).
+    """
+
+    params: Any
+    opt_state: Any
+    input_mean: jax.Array  # [D], D = preprocessed-obs features + action size
+    input_std: jax.Array  # [D]
+    train_calls: jax.Array  # int32 scalar
+
+
+class Ensemble(NamedTuple):
+    """Functions returned by :func:`make_ensemble` (``init``/``train``/``moments`` jitted)."""
+
+    init: Callable[[jax.Array], EnsembleState]
+    train: Callable[[EnsembleState, Buffer, jax.Array], tuple[EnsembleState, dict]]
+    moments: Callable[..., tuple[jax.Array, jax.Array]]
+    dynamics_model: Callable[..., DynamicsModel]
+    config: EnsembleConfig
+    obs_size: int
+    action_size: int
+    input_size: int
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def soft_bound_logvar(raw: jax.Array, max_logvar: jax.Array, min_logvar: jax.Array) -> jax.Array:
+    """PETS soft bounds: ``max - softplus(max - raw)`` then ``min + softplus(. - min)``.
+    The result lies in ``(min, max + softplus(min - max))``."""
+    logvar = max_logvar - jax.nn.softplus(max_logvar - raw)
+    return min_logvar + jax.nn.softplus(logvar - min_logvar)
+
+
+def masked_standardization(x: jax.Array, mask: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Two-pass float32 mean/std of the rows of ``x[N, D]`` where ``mask[N]`` is true
+    (population std, like ``np.std``); near-constant features (and an empty mask) get std 1."""
+    x = x.astype(jnp.float32)
+    m = mask.astype(bool)[:, None]
+    count = jnp.maximum(jnp.sum(mask.astype(jnp.float32)), 1.0)
+    mean = jnp.sum(jnp.where(m, x, 0.0), axis=0) / count
+    var = jnp.sum(jnp.where(m, jnp.square(x - mean), 0.0), axis=0) / count
+    std = jnp.sqrt(var)
+    std = jnp.where(std < 1e-6 * (1.0 + jnp.abs(mean)), 1.0, std)
+    return mean, std
+
+
+def _masked_permutation(key: jax.Array, valid: jax.Array) -> jax.Array:
+    """Indices ``[..., N]``: a random order of the ``valid`` positions first, then the rest."""
+    u = jax.random.uniform(key, valid.shape)
+    return jnp.argsort(jnp.where(valid, u, 2.0), axis=-1)
+
+
+# ----------------------------------------------------------------------------- factory
+
+
+def make_ensemble(
+    config: EnsembleConfig,
+    obs_size: int,
+    action_size: int,
+    preprocess: Callable[[jax.Array], jax.Array] | None = None,
+) -> Ensemble:
+    """Build the PE model's pure functions for observations ``[obs_size]`` and actions
+    ``[action_size]``. ``preprocess(obs[O]) -> features[F]`` is the env's model-input hook
+    (identity if None). Returns :class:`Ensemble`."""
+    if not isinstance(config, EnsembleConfig):
+        raise TypeError(f"config must be an EnsembleConfig, got {type(config).__name__}")
+    if obs_size < 1 or action_size < 0:
+        raise ValueError(f"bad sizes: obs_size={obs_size}, action_size={action_size}")
+    preprocess = preprocess if preprocess is not None else (lambda o: o)
+    feat = jax.eval_shape(preprocess, jax.ShapeDtypeStruct((obs_size,), jnp.float32))
+    if len(feat.shape) != 1:
+        raise ValueError(f"preprocess must map obs[{obs_size}] to a 1-D array, got {feat.shape}")
+    num_e = config.num_members
+    obs_dim = obs_size
+    in_dim = int(feat.shape[0]) + action_size
+    sizes = (in_dim, *config.hidden_sizes, 2 * obs_dim)
+    bs = config.batch_size
+    bf16 = config.precision == "bfloat16"
+    mm_precision = None if bf16 else jax.lax.Precision.HIGHEST
+    optimizer = optax.adam(config.learning_rate)
+
+    # ------------------------------------------------------------------ network
+
+    def features(obs, act):
+        """concat(preprocess(obs), act) for any leading batch shape."""
+        lead = obs.shape[:-1]
+        f = jax.vmap(preprocess)(obs.reshape(-1, obs_dim).astype(jnp.float32))
+        f = f.reshape(*lead, -1)
+        return jnp.concatenate([f, act.astype(jnp.float32)], axis=-1)
+
+    def dense(x, w):
+        """x [E, B, i] (or [B, i], shared by all members), w [E, i, o] -> [E, B, o] float32."""
+        spec = "ebi,eio->ebo" if x.ndim == 3 else "bi,eio->ebo"
+        if bf16:
+            x, w = x.astype(jnp.bfloat16), w.astype(jnp.bfloat16)
+        return jnp.einsum(spec, x, w, precision=mm_precision, preferred_element_type=jnp.float32)
+
+    def forward(net, x):
+        """Standardised inputs -> (delta mean [E,B,O], bounded logvar [E,B,O])."""
+        h = x
+        layers = net["layers"]
+        for i, layer in enumerate(layers):
+            h = dense(h, layer["w"]) + layer["b"][:, None, :]
+            if i < len(layers) - 1:
+                h = jax.nn.swish(h)
+        mean, raw = h[..., :obs_dim], h[..., obs_dim:]
+        return mean, soft_bound_logvar(raw, net["max_logvar"], net["min_logvar"])
+
+    def model_moments(mparams, obs, act):
+        """obs [E,N,O] (member e sees row block e) or [N,O] (shared) -> next-obs mean, var."""
+        x = (features(obs, act) - mparams["input_mean"]) / mparams["input_std"]
+        mean, logvar = forward(mparams["net"], x)
+        return obs.astype(jnp.float32) + mean, jnp.exp(logvar)
+
+    # ------------------------------------------------------------------ init
+
+    def init(key: jax.Array) -> EnsembleState:
+        """Fresh ensemble: PETS init (truncated normal, std 1/(2 sqrt(fan_in)), zero bias)."""
+        layers = []
+        for k, (i, o) in zip(jax.random.split(key, len(sizes) - 1), zip(sizes[:-1], sizes[1:])):
+            w = jax.random.truncated_normal(k, -2.0, 2.0, (num_e, i, o), jnp.float32)
+            layers.append({"w": w / (2.0 * math.sqrt(i)), "b": jnp.zeros((num_e, o), jnp.float32)})
+        params = {
+            "layers": tuple(layers),
+            "max_logvar": jnp.full((obs_dim,), config.max_logvar_init, jnp.float32),
+            "min_logvar": jnp.full((obs_dim,), config.min_logvar_init, jnp.float32),
+        }
+        return EnsembleState(
+            params=params,
+            opt_state=optimizer.init(params),
+            input_mean=jnp.zeros((in_dim,), jnp.float32),
+            input_std=jnp.ones((in_dim,), jnp.float32),
+            train_calls=jnp.zeros((), jnp.int32),
+        )
+
+    # ------------------------------------------------------------------ training
+
+    def loss_fn(net, x, y, m):
+        """Summed PETS member losses on a minibatch x [E,B,D], y [E,B,O], row mask m [B]."""
+        mean, logvar = forward(net, x)
+        per_row = jnp.mean(jnp.square(mean - y) * jnp.exp(-logvar) + logvar, axis=-1)  # [E,B]
+        per_row = jnp.where(m[None, :], per_row, 0.0)
+        member = jnp.sum(per_row, axis=-1) / jnp.maximum(jnp.sum(m.astype(jnp.float32)), 1.0)
+        decay = sum(
+            d * 0.5 * jnp.sum(jnp.square(layer["w"]))
+            for d, layer in zip(config.weight_decays, net["layers"])
+        )
+        penalty = config.logvar_bound_penalty * (
+            jnp.sum(net["max_logvar"]) - jnp.sum(net["min_logvar"])
+        )
+        return jnp.sum(member) + decay + penalty
+
+    def masked_mse(net, x, y, mask):
+        """Mean over members of the masked MSE of the mean prediction on x [N,D]."""
+        mean, _ = forward(net, x)
+        se = jnp.where(mask[None, :, None], jnp.square(mean - y[None]), 0.0)
+        count = jnp.maximum(jnp.sum(mask.astype(jnp.float32)), 1.0)
+        return jnp.mean(jnp.sum(se, axis=(1,)) / count)  # mean over members and dims
+
+    def train(state: EnsembleState, buffer: Buffer, key: jax.Array):
+        """Refit standardisation and train ``epochs`` epochs on all valid buffer rows."""
+        obs = buffer.data["obs"]
+        cap = obs.shape[0]
+        n = jnp.clip(buffer.size, 0, cap).astype(jnp.int32)
+        valid = jnp.arange(cap) < n
+        inputs = features(obs, buffer.data["action"])
+        targets = (buffer.data["next_obs"] - obs).astype(jnp.float32)
+        # Invalid rows may hold anything; zero them so they cannot leak NaN into gradients.
+        inputs = jnp.where(valid[:, None], inputs, 0.0)
+        targets = jnp.where(valid[:, None], targets, 0.0)
+        k_split, k_boot, k_epochs = jax.random.split(key, 3)
+
+        # Train / holdout split (PETS: a random permutation, the first num_holdout held out).
+        if config.holdout_fraction > 0:
+            order = _masked_permutation(k_split, valid)
+            n_hold = jnp.floor(n.astype(jnp.float32) * config.holdout_fraction).astype(jnp.int32)
+        else:
+            order = jnp.arange(cap)
+            n_hold = jnp.zeros((), jnp.int32)
+        n_train = n - n_hold
+        pos = jnp.arange(cap)
+        train_mask = jnp.zeros((cap,), bool).at[order].set((pos >= n_hold) & (pos < n))
+        hold_mask = jnp.zeros((cap,), bool).at[order].set(pos < n_hold)
+
+        mu, sigma = masked_standardization(inputs, train_mask)
+        x_all = jnp.where(valid[:, None], (inputs - mu) / sigma, 0.0)
+
+        # One bootstrap resample per member (columns [0, n_train) used), shuffled each epoch.
+        boot = n_hold + jax.random.randint(k_boot, (num_e, cap), 0, jnp.maximum(n_train, 1))
+        rows = order[boot]  # [E, cap] row indices into the buffer
+        cap_pad = -(-cap // bs) * bs
+        num_batches = (n_train + bs - 1) // bs
+        col_valid = jnp.broadcast_to(jnp.arange(cap) < n_train, (num_e, cap))
+
+        def epoch(e, carry):
+            net, opt_state, losses = carry
+            perm = _masked_permutation(jax.random.fold_in(k_epochs, e), col_valid)
+            idx = jnp.take_along_axis(rows, perm, axis=1)
+            idx = jnp.pad(idx, ((0, 0), (0, cap_pad - cap)))
+
+            def step(b, inner):
+                net, opt_state, total = inner
+                start = b * bs
+                bidx = jax.lax.dynamic_slice_in_dim(idx, start, bs, axis=1)  # [E, bs]
+                bmask = start + jnp.arange(bs) < n_train
+                loss, grads = jax.value_and_grad(loss_fn)(net, x_all[bidx], targets[bidx], bmask)
+                updates, opt_state = optimizer.update(grads, opt_state, net)
+                return optax.apply_updates(net, updates), opt_state, total + loss
+
+            net, opt_state, total = jax.lax.fori_loop(
+                0, num_batches, step, (net, opt_state, jnp.zeros((), jnp.float32))
+            )
+            mean_loss = total / jnp.maximum(num_batches, 1).astype(jnp.float32)
+            return net, opt_state, losses.at[e].set(mean_loss)
+
+        net, opt_state, losses = jax.lax.fori_loop(
+            0,
+            config.epochs,
+            epoch,
+            (state.params, state.opt_state, jnp.zeros((config.epochs,), jnp.float32)),
+        )
+
+        train_mse = masked_mse(net, x_all, targets, train_mask)
+        finite = jnp.all(jnp.isfinite(losses)) & jnp.isfinite(train_mse)
+        finite &= jnp.all(jnp.stack([jnp.all(jnp.isfinite(p)) for p in jax.tree.leaves(net)]))
+        bad_rows = valid & ~(
+            jnp.all(jnp.isfinite(inputs), axis=1) & jnp.all(jnp.isfinite(targets), axis=1)
+        )
+        metrics = {
+            "loss": losses[-1] if config.epochs else jnp.zeros((), jnp.float32),
+            "epoch_losses": losses,
+            "train_mse": train_mse,
+            "nan": ~finite,
+            "nonfinite_rows": jnp.sum(bad_rows.astype(jnp.int32)),
+            "num_rows": n,
+            "num_train": n_train,
+            "num_steps": num_batches * config.epochs,
+            "max_logvar_mean": jnp.mean(net["max_logvar"]),
+            "min_logvar_mean": jnp.mean(net["min_logvar"]),
+        }
+        if config.holdout_fraction > 0:
+            metrics["val_mse"] = masked_mse(net, x_all, targets, hold_mask)
+            metrics["num_holdout"] = n_hold
+        new_state = EnsembleState(
+            params=net,
+            opt_state=opt_state,
+            input_mean=mu,
+            input_std=sigma,
+            train_calls=state.train_calls + 1,
+        )
+        return new_state, metrics
+
+    # ------------------------------------------------------------------ prediction
+
+    def model_params(state: EnsembleState) -> dict:
+        return {"net": state.params, "input_mean": state.input_mean, "input_std": state.input_std}
+
+    def moments(state: EnsembleState, obs: jax.Array, act: jax.Array):
+        """Per-member next-obs mean and variance ``[E, N, O]`` for obs/act ``[N, .]``
+        (shared by all members) or ``[E, N, .]`` (one row block per member)."""
+        if obs.ndim not in (2, 3) or act.ndim != obs.ndim:
+            raise ValueError(f"moments wants obs/act [N,.] or [E,N,.], got {obs.shape}, {act.shape}")
+        if obs.ndim == 3 and obs.shape[0] != num_e:
+            raise ValueError(f"leading axis {obs.shape[0]} != num_members {num_e}")
+        return model_moments(model_params(state), obs, act)
+
+    def _group(x, num_particles):
+        # particle p = g * E + e  ->  [e, g]: member e = p % E
+        return x.reshape(num_particles // num_e, num_e, x.shape[-1]).swapaxes(0, 1)
+
+    def _check_particles(obs, act):
+        if obs.ndim != 2 or act.ndim != 2 or obs.shape[0] != act.shape[0]:
+            raise ValueError(f"predict wants obs[P,O], act[P,A]; got {obs.shape}, {act.shape}")
+        p = obs.shape[0]
+        if p % num_e:
+            raise ValueError(
+                f"TS-inf needs the number of particles ({p}) to be a multiple of the "
+                f"number of ensemble members ({num_e})"
+            )
+        return p
+
+    def predict(mparams, obs, act, key):
+        """TS-inf: particle p follows member p % E; next_obs = obs + mean + sqrt(var) * eps."""
+        p = _check_particles(obs, act)
+        mean, var = model_moments(mparams, _group(obs, p), _group(act, p))  # [E, P/E, O]
+        eps = _group(jax.random.normal(key, obs.shape, jnp.float32), p)
+        nxt = mean + jnp.sqrt(var) * eps
+        return nxt.swapaxes(0, 1).reshape(p, obs_dim)
+
+    def predict_mean(mparams, obs, act, key):
+        """Deterministic TS-inf: particle p -> member p % E, next_obs = obs + mean."""
+        del key
+        p = _check_particles(obs, act)
+        mean, _ = model_moments(mparams, _group(obs, p), _group(act, p))
+        return mean.swapaxes(0, 1).reshape(p, obs_dim)
+
+    def dynamics_model(state: EnsembleState, deterministic: bool = False) -> DynamicsModel:
+        """The planner's view of ``state`` (TS-inf sampling, or the mean if deterministic)."""
+        fn = predict_mean if deterministic else predict
+        return DynamicsModel(predict=fn, params=model_params(state))
+
+    return Ensemble(
+        init=jax.jit(init),
+        train=jax.jit(train),
+        moments=jax.jit(moments),
+        dynamics_model=dynamics_model,
+        config=config,
+        obs_size=obs_size,
+        action_size=action_size,
+        input_size=in_dim,
+    )

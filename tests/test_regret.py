@@ -1,0 +1,247 @@
+"""Regret analysis: OGD vs Theorem 1 on synthetic strongly convex problems, θ* in hindsight."""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from fitjax import regret as R
+from fitjax.learners import LearnerConfig, linear_apply, make_learner
+
+N, T, O, A = 300, 48, 3, 2
+TEACHER = {"W": np.array([[0.5, -0.3, 0.2], [0.1, 0.4, -0.6]], np.float32),
+           "b": np.array([0.3, -0.2], np.float32)}
+_hindsight = jax.jit(R.hindsight_linear)  # eager op-by-op dispatch is slow on CPU
+RADIUS = 2.0 * float(np.sqrt(np.sum(TEACHER["W"] ** 2) + np.sum(TEACHER["b"] ** 2)))
+
+
+def _problem(bias_fn, seed=0, garbage=True):
+    """Gaussian states (ragged: odd iterations have 8 padded slots), noisy linear-teacher
+    labels plus a supervisor bias ``bias_fn(i) * u`` (ψ_N: the bias at i = N)."""
+    rng = np.random.default_rng(seed)
+    states = rng.normal(size=(N, T, O)).astype(np.float32)
+    mask = np.ones((N, T), np.float32)
+    mask[1::2, T - 8:] = 0.0
+    clean = states @ TEACHER["W"].T + TEACHER["b"] + 0.1 * rng.normal(size=(N, T, A))
+    u = np.array([1.0, 1.0]) / np.sqrt(2.0)
+    i = np.arange(1, N + 1, dtype=np.float64)[:, None, None]
+    labels = (clean + bias_fn(i) * u).astype(np.float32)
+    labels_final = (clean + bias_fn(np.float64(N)) * u).astype(np.float32)
+    if garbage:  # padded slots hold junk that must not matter
+        states[mask == 0] = 1e3
+        labels[mask == 0] = -1e3
+        labels_final[mask == 0] = 7e2
+    return states, labels, labels_final, mask
+
+
+def _half_width(states, labels, mask):
+    """Action box containing every label and every output of a policy in K: Assumption 3."""
+    x = np.concatenate([states, np.ones(states.shape[:-1] + (1,))], -1)
+    g = np.max(np.linalg.norm(x, axis=-1)[mask > 0])
+    return float(np.max(np.abs(labels[mask > 0])) + RADIUS * g)
+
+
+@jax.jit
+def _ogd_pipeline(states, labels, labels_final, mask, half_width):
+    low, high = -half_width * jnp.ones(A), half_width * jnp.ones(A)
+    consts = R.theorem1_constants(states, mask, low, high, radius=RADIUS)
+    thetas = R.projected_ogd(states, labels, mask, consts["alpha"], radius=RADIUS)
+    star = R.hindsight_linear(states, labels_final, mask, radius=RADIUS)
+    losses = R.per_iteration_losses(linear_apply, thetas, states, labels_final, mask)
+    star_losses = R.per_iteration_losses(linear_apply, star, states, labels_final, mask,
+                                         stacked=False)
+    regret = R.empirical_regret(losses, star_losses)
+    f = R.supervisor_convergence(labels, labels_final, mask)
+    pred = jax.vmap(linear_apply)(thetas, states)
+    resid = jnp.maximum(jnp.linalg.norm(pred - labels, axis=-1),
+                        jnp.linalg.norm(pred - labels_final, axis=-1))
+    return {
+        **consts, "regret": regret, "f": f, "thetas": thetas,
+        "bound": R.theorem1_bound(consts["alpha"], consts["G"], consts["delta"], consts["D"], f),
+        "exponent": R.growth_exponent(regret),
+        "max_resid": jnp.max(jnp.where(mask > 0, resid, 0.0)),
+        "theta_norm": jax.vmap(lambda p: R.tree_norm(p))(thetas),
+    }
+
+
+def _run(bias_fn):
+    states, labels, labels_final, mask = _problem(bias_fn)
+    out = _ogd_pipeline(states, labels, labels_final, mask,
+                        _half_width(states, labels, mask))
+    # the assumptions of Theorem 1 hold on this data
+    assert float(out["alpha"]) > 0
+    assert float(out["max_resid"]) <= float(out["delta"])
+    assert np.all(np.asarray(out["theta_norm"]) <= RADIUS * (1 + 1e-5))
+    return jax.tree.map(np.asarray, out), (states, labels, labels_final, mask)
+
+
+def test_ogd_improving_supervisor_below_theorem1_bound_and_sublinear():
+    c = 1.0
+    out, (_, _, _, mask) = _run(lambda i: c / np.sqrt(i))
+    i = np.arange(1, N + 1)
+    np.testing.assert_allclose(out["f"], c * np.abs(1 / np.sqrt(i) - 1 / np.sqrt(N)), rtol=1e-4,
+                               atol=1e-6)
+    assert np.all(out["regret"] <= out["bound"])
+    assert np.all(np.diff(out["bound"]) > 0)
+    assert out["exponent"] < 0.5  # sublinear (bound: O(sqrt N); empirically far below)
+    assert out["regret"][-1] > 0
+
+
+def test_ogd_fixed_supervisor_log_regret():
+    out, _ = _run(lambda i: 0.0 * i)
+    assert np.all(out["f"] == 0)
+    assert np.all(out["regret"] <= out["bound"])
+    assert out["exponent"] < 0.2
+    # Regret_n / (1 + log n) does not grow: O(log N)
+    ratio = out["regret"] / (1 + np.log(np.arange(1, N + 1)))
+    assert ratio[-1] <= 1.05 * ratio[N // 2 - 1]
+
+
+def test_growth_exponent_detects_linear_regret():
+    # A supervisor that never converges (alternating bias): regret grows linearly.
+    out, _ = _run(lambda i: 1.0 * (-1.0) ** np.round(i))
+    assert out["exponent"] > 0.8
+    n = np.arange(1, 201, dtype=np.float32)
+    np.testing.assert_allclose(R.growth_exponent(np.sqrt(n)), 0.5, atol=1e-3)
+    np.testing.assert_allclose(R.growth_exponent(3 * n), 1.0, atol=1e-3)
+    assert float(R.growth_exponent(1 + np.log(n))) < 0.2
+    assert np.isnan(float(R.growth_exponent(-n)))  # no positive values to fit
+
+
+def _total_loss(params, states, labels, mask, stacked):
+    losses = R.per_iteration_losses(linear_apply, params, states, labels, mask, stacked=stacked)
+    return np.asarray(jnp.sum(losses, axis=-1))
+
+
+def _numpy_hindsight(states, labels, mask, ridge_alpha):
+    """Direct float64 solve of min Σ_i mean_{S_i}||W s + b − y||² + α||W||²."""
+    w = (mask / mask.sum(1, keepdims=True)).reshape(-1)
+    keep = w > 0
+    x = states.reshape(-1, O)[keep].astype(np.float64)
+    y = labels.reshape(-1, A)[keep].astype(np.float64)
+    sw = np.sqrt(w[keep])[:, None]
+    xa = np.block([[sw * x, sw], [np.sqrt(ridge_alpha) * np.eye(O), np.zeros((O, 1))]])
+    ya = np.vstack([sw * y, np.zeros((O, A))])
+    theta = np.linalg.lstsq(xa, ya, rcond=None)[0]
+    return theta[:O].T, theta[O]
+
+
+@pytest.mark.parametrize("ridge_alpha", [0.0, 0.5])
+def test_hindsight_linear_is_the_minimiser(ridge_alpha):
+    out, (states, labels, labels_final, mask) = _run(lambda i: 1.0 / np.sqrt(i))
+    star = _hindsight(states, labels_final, mask, ridge_alpha=ridge_alpha)
+    w_np, b_np = _numpy_hindsight(states, labels_final, mask, ridge_alpha)
+    np.testing.assert_allclose(star["W"], w_np, rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(star["b"], b_np, rtol=1e-4, atol=1e-4)
+    if ridge_alpha == 0.0:
+        star_total = _total_loss(star, states, labels_final, mask, stacked=False)
+        totals = jax.vmap(lambda p: jnp.sum(R.per_iteration_losses(
+            linear_apply, p, states, labels_final, mask, stacked=False)))(out["thetas"])
+        assert np.all(star_total <= np.asarray(totals) * (1 + 1e-6))
+        perturbed = jax.tree.map(lambda x: x + 0.01, star)
+        assert star_total < _total_loss(perturbed, states, labels_final, mask, stacked=False)
+
+
+def test_hindsight_in_ball_is_the_constrained_minimiser():
+    states, _, labels_final, mask = _problem(lambda i: 0.0 * i)
+    unconstrained = _hindsight(states, labels_final, mask)
+    radius = 0.5 * float(R.tree_norm(unconstrained))
+    center = {"W": jnp.full((A, O), 0.1), "b": jnp.zeros(A)}
+    star = _hindsight(states, labels_final, mask, radius=radius, center=center)
+    dist = R.tree_norm(jax.tree.map(jnp.subtract, star, center))
+    assert float(dist) <= radius * (1 + 1e-5)
+    assert float(dist) >= radius * (1 - 1e-4)  # active constraint
+
+    @jax.jit
+    def total(p):
+        return jnp.sum(R.per_iteration_losses(linear_apply, p, states, labels_final, mask,
+                                              stacked=False))
+
+    # KKT: the gradient points straight back into the ball, -∇F ∝ (θ* − centre), μ > 0
+    grad = jax.grad(total)(star)
+    g = np.concatenate([np.ravel(grad["W"]), grad["b"]])
+    d = np.concatenate([np.ravel(star["W"] - center["W"]), star["b"] - center["b"]])
+    assert np.dot(-g, d) / (np.linalg.norm(g) * np.linalg.norm(d)) > 1 - 1e-4
+    # beats projecting the unconstrained optimum, and random points of the ball
+    f_star = float(total(star))
+    assert f_star <= float(total(R.project_ball(unconstrained, center, radius))) + 1e-5
+    keys = jax.random.split(jax.random.PRNGKey(0), 64)
+
+    def random_point(k):
+        kw, kb, kr = jax.random.split(k, 3)
+        p = {"W": jax.random.normal(kw, (A, O)), "b": jax.random.normal(kb, (A,))}
+        scale = radius * jax.random.uniform(kr) / R.tree_norm(p)
+        return jax.tree.map(lambda c, x: c + scale * x, center, p)
+
+    others = jax.vmap(lambda k: total(random_point(k)))(keys)
+    assert np.all(f_star <= np.asarray(others) + 1e-5)
+    # a ball that contains the unconstrained optimum returns it
+    big = _hindsight(states, labels_final, mask, radius=1e3, center=center)
+    np.testing.assert_allclose(big["W"], unconstrained["W"], atol=1e-6)
+
+
+def test_hindsight_mlp_beats_every_iterate():
+    n, t = 6, 24
+    rng = np.random.default_rng(4)
+    states = rng.normal(size=(n, t, 3)).astype(np.float32)
+    mask = np.ones((n, t), np.float32)
+    mask[::2, -4:] = 0.0
+    labels = np.tanh(states @ rng.normal(size=(3, 2))).astype(np.float32)
+    learner = make_learner(LearnerConfig(kind="mlp", epochs=5, batch_size=16,
+                                         learning_rate=1e-2), 3, 2, -1.0, 1.0)
+    from fitjax.buffer import buffer_add, buffer_init
+
+    buf = buffer_init(n * t, {"obs": jnp.zeros(3), "label": jnp.zeros(2)})
+    state = learner.init(jax.random.PRNGKey(0))
+    fit = jax.jit(learner.fit)
+    params = []
+    for i in range(n):  # DAgger-style: refit on the growing aggregate
+        keep = mask[i] > 0
+        buf = buffer_add(buf, {"obs": states[i][keep], "label": labels[i][keep]})
+        state, _ = fit(state, buf, jax.random.PRNGKey(i))
+        params.append(state.params)
+    stacked = jax.tree.map(lambda *x: jnp.stack(x), *params)
+    star = jax.jit(functools.partial(R.hindsight_mlp, learner.apply, learning_rate=3e-3,
+                                     steps=600))(params[-1], states, labels, mask)
+
+    @jax.jit
+    def total(p):
+        return jnp.sum(R.per_iteration_losses(learner.apply, p, states, labels, mask,
+                                              stacked=False))
+
+    totals = np.asarray(jax.vmap(total)(stacked))
+    assert float(total(star)) < totals.min()
+    # normaliser statistics are data: hindsight training leaves them untouched
+    np.testing.assert_array_equal(star["obs_mean"], params[-1]["obs_mean"])
+
+
+def test_constants_bound_and_convergence_formulas():
+    # iteration 0: s in {±1, ±2}, E[x xᵀ] = diag(2.5, 1); iteration 1: empty (ignored)
+    states = np.array([[[1.0], [-1.0], [2.0], [-2.0], [50.0]], [[9.0]] * 5], np.float32)
+    mask = np.array([[1, 1, 1, 1, 0], [0, 0, 0, 0, 0]], np.float32)
+    c = R.theorem1_constants(states, mask, [-1.0, 0.0], [1.0, 2.0], radius=3.0)
+    np.testing.assert_allclose(c["alpha"], 2.0, rtol=1e-5)
+    np.testing.assert_allclose(c["G"], np.sqrt(5.0), rtol=1e-5)
+    np.testing.assert_allclose(c["delta"], np.sqrt(8.0), rtol=1e-5)
+    np.testing.assert_allclose(c["D"], 6.0)
+    # ridge r on W only: E[x xᵀ] + r diag(1, 0) -> λ_min still from the intercept direction
+    c_r = R.theorem1_constants(states[:1, :4] * 0.1, mask[:1, :4], -1.0, 1.0, ridge_alpha=1.0)
+    np.testing.assert_allclose(c_r["alpha"], 2.0 * 1.0, rtol=1e-4)
+    assert np.isinf(float(c_r["D"]))
+
+    f = np.array([0.5, 0.25, 0.0, 0.125], np.float32)
+    bound = R.theorem1_bound(2.0, 3.0, 0.5, 4.0, f)
+    n = np.arange(1, 5)
+    np.testing.assert_allclose(bound, (2 * 9 * 0.25 / 2.0) * (1 + np.log(n))
+                               + 2 * 3 * 4 * np.cumsum(f), rtol=1e-5)
+    # fixed supervisor with an unbounded K: the supervisor term is 0, not nan
+    assert np.all(np.isfinite(np.asarray(R.theorem1_bound(2.0, 3.0, 0.5, np.inf, 0 * f))))
+
+    labels_i = np.zeros((2, 3, 2), np.float32)
+    labels_final = np.array([[[3, 4]] * 3, [[1, 0], [0, 1], [99, 99]]], np.float32)
+    m = np.array([[1, 1, 1], [1, 1, 0]], np.float32)
+    np.testing.assert_allclose(R.supervisor_convergence(labels_i, labels_final, m), [5.0, 1.0])
+    np.testing.assert_allclose(R.empirical_regret([3.0, 2.0, 1.0], [1.0, 1.0, 1.0]),
+                               [2.0, 3.0, 3.0])

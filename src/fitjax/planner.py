@@ -1,0 +1,162 @@
+"""PETS's MPC planner: CEM over action sequences scored by TS-inf particle propagation.
+
+A candidate sequence is scored by propagating ``num_particles`` particles, all starting at the
+current observation, through ``model.predict`` for ``horizon`` steps (the model binds
+particles to ensemble members, TS-inf) and averaging the particles' summed ``env.cost``.
+``plan`` solves one state, ``relabel`` labels a batch of states with the first action of
+their plans (chunked ``vmap`` inside ``lax.map``, so memory stays bounded), and
+``mpc_episode`` runs the controller in the real environment, re-planning every step from the
+previous solution shifted by one step.
+
+Models are duck-typed: anything with ``predict(params, obs[P, O], act[P, A], key) ->
+next_obs[P, O]`` and ``params`` (``fitjax.dynamics.DynamicsModel``). ``predict`` must be a
+static, hashable field; reuse the same model object structure to avoid recompiling.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from fitjax.cem import CEMConfig, CEMInfo, cem_minimize
+from fitjax.rollout import Trajectory
+
+
+@dataclasses.dataclass(frozen=True)
+class PlannerConfig:
+    """Static planner settings (PETS defaults)."""
+
+    horizon: int = 25
+    num_particles: int = 20
+    cem: CEMConfig = CEMConfig()
+    # States planned per vmapped chunk in ``relabel`` (``lax.map`` over chunks). On 2 shared
+    # CPU cores, 5 x (3 x 200) PE ensemble, 20 particles, population 400, 64 states, ms per
+    # state: chunk 1: 124, 4: 129, 16: 143, plain vmap (64): 217, jitted single plans: 125.
+    # A state's population x particles batch already fills the CPU; big vmaps overflow the
+    # caches (and wait for the slowest CEM early stop). 4 keeps a little batching for GPUs.
+    relabel_chunk: int = 4
+
+    def __post_init__(self):
+        for name in ("horizon", "num_particles", "relabel_chunk"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"PlannerConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if not isinstance(self.cem, CEMConfig):
+            raise ValueError(f"PlannerConfig.cem must be a CEMConfig, got {type(self.cem)}")
+
+
+class Planner(NamedTuple):
+    """Jitted planner functions returned by :func:`make_planner`."""
+
+    # (model, obs[O], key, init_mean[H, A]) -> (action_sequence[H, A], CEMInfo)
+    plan: Callable[..., tuple[jax.Array, CEMInfo]]
+    # (model, states[N, O], key) -> first planned actions[N, A]
+    relabel: Callable[..., jax.Array]
+    # (model, key) -> Trajectory of one env.horizon-step MPC episode in the real env
+    mpc_episode: Callable[..., Trajectory]
+    # [H, A] PETS's initial solution: the action bounds' midpoint tiled over the horizon
+    initial_mean: jax.Array
+
+
+def _first_axis_chunks(x: jax.Array, num_chunks: int, chunk: int) -> jax.Array:
+    """Pad ``x[N, ...]`` with copies of its last row to ``num_chunks * chunk`` rows, then split."""
+    pad = num_chunks * chunk - x.shape[0]
+    x = jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)], axis=0)
+    return x.reshape(num_chunks, chunk, *x.shape[1:])
+
+
+def make_planner(env, config: PlannerConfig = PlannerConfig()) -> Planner:
+    """Build the TS-inf CEM planner for ``env`` (needs ``cost``, ``action_low/high``, ``reset``, ``step``)."""
+    horizon, num_particles = config.horizon, config.num_particles
+    low = jnp.asarray(env.action_low, jnp.float32)
+    high = jnp.asarray(env.action_high, jnp.float32)
+    midpoint = (low + high) / 2
+    initial_mean = jnp.tile(midpoint, (horizon, 1))
+    initial_var = jnp.tile(jnp.square(high - low) / 16, (horizon, 1))
+    step_cost = jax.vmap(env.cost)
+
+    def sequence_cost(model, obs, actions, key):
+        """Mean over particles of the summed step costs of one ``[H, A]`` sequence."""
+        particles = jnp.broadcast_to(obs, (num_particles, *obs.shape))
+
+        def step(carry, inputs):
+            x, total = carry
+            action, step_key = inputs
+            act = jnp.broadcast_to(action, (num_particles, *action.shape))
+            nxt = model.predict(model.params, x, act, step_key)
+            return (nxt, total + step_cost(x, act, nxt)), None
+
+        init = (particles, jnp.zeros((num_particles,), jnp.float32))
+        (_, total), _ = jax.lax.scan(step, init, (actions, jax.random.split(key, horizon)))
+        return jnp.mean(total)
+
+    def plan(model, obs, key, init_mean):
+        obs = jnp.asarray(obs, jnp.float32)
+
+        def costs(samples, cost_key):
+            keys = jax.random.split(cost_key, samples.shape[0])
+            return jax.vmap(lambda seq, k: sequence_cost(model, obs, seq, k))(samples, keys)
+
+        return cem_minimize(costs, init_mean, initial_var, low, high, key, config.cem)
+
+    def relabel(model, states, key):
+        states = jnp.asarray(states, jnp.float32)
+        n = states.shape[0]
+        chunk = min(config.relabel_chunk, n)
+        num_chunks = -(-n // chunk)
+        keys = jax.random.split(key, n)
+
+        def first_action(obs, k):
+            return plan(model, obs, k, initial_mean)[0][0]
+
+        chunked = (_first_axis_chunks(states, num_chunks, chunk),
+                   _first_axis_chunks(keys, num_chunks, chunk))
+        actions = jax.lax.map(lambda xs: jax.vmap(first_action)(*xs), chunked)
+        return actions.reshape(num_chunks * chunk, -1)[:n]
+
+    def mpc_episode(model, key):
+        reset_key, plan_key = jax.random.split(key)
+        state = env.reset(reset_key)
+
+        def body(carry, step_key):
+            state, solution = carry
+            solution, _ = plan(model, state.obs, step_key, solution)
+            action = solution[0]
+            next_state = env.step(state, action)
+            shifted = jnp.concatenate([solution[1:], midpoint[None]], axis=0)
+            return (next_state, shifted), (state.obs, action, next_state.reward, next_state.obs)
+
+        _, (obs, actions, rewards, next_obs) = jax.lax.scan(
+            body, (state, initial_mean), jax.random.split(plan_key, env.horizon)
+        )
+        return Trajectory(obs=obs, actions=actions, rewards=rewards, next_obs=next_obs,
+                          returns=jnp.sum(rewards))
+
+    return Planner(plan=jax.jit(plan), relabel=jax.jit(relabel),
+                   mpc_episode=jax.jit(mpc_episode), initial_mean=initial_mean)
+
+
+def perfect_model(env) -> Any:
+    """A ``DynamicsModel`` that steps the true MJX physics from observations (ignores the key).
+
+    Needs ``env.qpos_qvel_from_obs(obs) -> (qpos, qvel)``; each particle is rebuilt with
+    ``env.pipeline_init`` and advanced with ``env.pipeline_step``. Build it once per env: each
+    call makes a new ``predict`` and so a new compilation of the planner.
+    """
+    from fitjax.dynamics import DynamicsModel
+
+    if not hasattr(env, "qpos_qvel_from_obs"):
+        raise ValueError(f"{env!r} has no qpos_qvel_from_obs; a perfect model needs it")
+
+    def one(obs, action):
+        qpos, qvel = env.qpos_qvel_from_obs(obs)
+        data = env.pipeline_step(env.pipeline_init(qpos, qvel), action)
+        return env._observe(data)
+
+    def predict(params, obs, action, key):
+        del params, key
+        return jax.vmap(one)(obs, action)
+
+    return DynamicsModel(predict=predict, params=())

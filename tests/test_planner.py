@@ -1,0 +1,185 @@
+"""TS-inf CEM planner: relabel == plan state by state, no retracing, MPC on toy and true dynamics."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from flax import struct
+
+from fitjax.cem import CEMConfig
+from fitjax.planner import PlannerConfig, make_planner, perfect_model
+
+TINY = PlannerConfig(horizon=5, num_particles=4, relabel_chunk=3,
+                     cem=CEMConfig(population=32, elites=4, iterations=3))
+
+
+@struct.dataclass
+class ToyState:
+    obs: jax.Array
+    reward: jax.Array
+
+
+class PointMass:
+    """x' = x + 0.1 a in 2-D, a in [-1, 1]^2; cost = ||x'||^2 + 0.01 ||a||^2."""
+
+    action_low = np.full((2,), -1.0, np.float32)
+    action_high = np.full((2,), 1.0, np.float32)
+    action_size = 2
+    observation_size = 2
+    horizon = 12
+
+    def cost(self, obs, action, next_obs):
+        del obs
+        return jnp.sum(next_obs**2) + 0.01 * jnp.sum(action**2)
+
+    def reset(self, key):
+        obs = jax.random.uniform(key, (2,), jnp.float32, 0.5, 1.0)
+        return ToyState(obs=obs, reward=jnp.zeros((), jnp.float32))
+
+    def step(self, state, action):
+        nxt = state.obs + 0.1 * action
+        return ToyState(obs=nxt, reward=-self.cost(state.obs, action, nxt))
+
+
+@struct.dataclass
+class LinearModel:
+    """Duck-typed dynamics model: next = obs A^T + act B^T + noise * N(0, 1), counting traces."""
+
+    params: dict
+    predict: object = struct.field(pytree_node=False, default=None)
+
+
+TRACES = {"n": 0}
+
+
+def linear_predict(params, obs, act, key):
+    TRACES["n"] += 1
+    noise = params["noise"] * jax.random.normal(key, obs.shape, jnp.float32)
+    return obs @ params["A"].T + act @ params["B"].T + noise
+
+
+def linear_model(noise=0.05, scale=1.0):
+    params = {"A": scale * jnp.eye(2), "B": 0.1 * jnp.eye(2),
+              "noise": jnp.asarray(noise, jnp.float32)}
+    return LinearModel(params=params, predict=linear_predict)
+
+
+@pytest.fixture(scope="module")
+def toy():
+    return PointMass(), make_planner(PointMass(), TINY)
+
+
+def _plan_each(planner, model, states, key):
+    keys = jax.random.split(key, states.shape[0])
+    return jnp.stack([planner.plan(model, s, k, planner.initial_mean)[0][0]
+                      for s, k in zip(states, keys)])
+
+
+@pytest.mark.parametrize("n", [7, 2, 3])  # padded last chunk, fewer states than a chunk, exact
+def test_relabel_equals_plan_state_by_state(toy, n):
+    _, planner = toy
+    model = linear_model()
+    states = jax.random.normal(jax.random.key(n), (n, 2))
+    key = jax.random.key(10)
+    labels = planner.relabel(model, states, key)
+    assert labels.shape == (n, 2) and labels.dtype == jnp.float32
+    np.testing.assert_allclose(labels, _plan_each(planner, model, states, key), atol=1e-5)
+    assert bool(jnp.all(labels >= -1.0) & jnp.all(labels <= 1.0))
+    # The noise in the model makes the key matter.
+    assert not np.allclose(labels, planner.relabel(model, states, jax.random.key(11)))
+
+
+def test_relabel_does_not_retrace(toy):
+    _, planner = toy
+    states = jax.random.normal(jax.random.key(0), (5, 2))
+    planner.relabel(linear_model(), states, jax.random.key(0)).block_until_ready()
+    traces = TRACES["n"]
+    for i in range(3):  # new params, states and keys of the same shapes
+        planner.relabel(linear_model(noise=0.01 * i, scale=1.0 + 0.1 * i), states + i,
+                        jax.random.key(i)).block_until_ready()
+    assert TRACES["n"] == traces
+
+
+def test_plan_info_and_warm_start(toy):
+    _, planner = toy
+    model = linear_model(noise=0.0)
+    obs = jnp.asarray([0.8, -0.6])
+    seq, info = planner.plan(model, obs, jax.random.key(0), planner.initial_mean)
+    assert seq.shape == (TINY.horizon, 2) and info.variance.shape == (TINY.horizon, 2)
+    assert 1 <= int(info.iterations) <= TINY.cem.iterations and np.isfinite(float(info.best_cost))
+    # Pushes toward the origin on every axis.
+    assert float(seq[0, 0]) < 0 and float(seq[0, 1]) > 0
+    np.testing.assert_array_equal(planner.initial_mean, jnp.zeros((TINY.horizon, 2)))
+
+
+def test_mpc_episode_on_toy_dynamics(toy):
+    env, planner = toy
+    traj = planner.mpc_episode(linear_model(noise=0.0), jax.random.key(0))
+    assert traj.obs.shape == (env.horizon, 2) and traj.actions.shape == (env.horizon, 2)
+    np.testing.assert_allclose(traj.obs[1:], traj.next_obs[:-1])
+    np.testing.assert_allclose(traj.returns, traj.rewards.sum(), rtol=1e-6)
+    # Zero actions keep the state; MPC drives it toward the origin.
+    x0 = traj.obs[0]
+    zero_return = -env.horizon * float(jnp.sum(x0**2))
+    assert float(traj.returns) > 0.5 * zero_return
+    assert float(jnp.linalg.norm(traj.next_obs[-1])) < 0.5 * float(jnp.linalg.norm(x0))
+
+
+def test_config_validation():
+    for field in ("horizon", "num_particles", "relabel_chunk"):
+        with pytest.raises(ValueError, match=field):
+            PlannerConfig(**{field: 0})
+
+
+# ---------------------------------------------------------------------- true Reacher physics
+@pytest.fixture(scope="module")
+def reacher():
+    from fitjax import envs
+
+    return envs.make("reacher", horizon=40)
+
+
+def test_perfect_model_matches_env_step(reacher):
+    model = perfect_model(reacher)
+
+    @jax.jit
+    def both(key):
+        state = reacher.reset(key)
+        action = jnp.linspace(-3.0, 3.0, reacher.action_size)
+        actions = jnp.stack([action, -action])
+        pred = model.predict(model.params, jnp.stack([state.obs] * 2), actions, key)
+        want = jax.vmap(lambda a: reacher.step(state, a).obs)(actions)  # one compiled MJX step
+        return pred, want
+
+    pred, want = both(jax.random.key(0))
+    np.testing.assert_allclose(pred, want, atol=1e-5)
+    assert not np.allclose(want[0], want[1])
+
+
+@pytest.mark.slow  # ~3-4 min on 2 CPU cores: MJX Reacher inside CEM compiles for 1-2.5 min
+def test_mpc_with_perfect_model_solves_reacher():
+    from fitjax import envs
+    from fitjax.rollout import episode
+
+    env = envs.make("reacher", horizon=60)
+    config = PlannerConfig(horizon=25, num_particles=1,  # the perfect model is deterministic
+                           cem=CEMConfig(population=64, elites=8, iterations=5))
+    planner = make_planner(env, config)
+    key = jax.random.key(0)
+    traj = planner.mpc_episode(perfect_model(env), key)
+    # Same key -> same initial state (both split it into reset and action keys).
+    zero = jax.jit(lambda k: episode(env, lambda p, o, k: jnp.zeros((env.action_size,)), None, k))(key)
+    np.testing.assert_allclose(zero.obs[0], traj.obs[0])
+    final = traj.next_obs[-1]
+    distance = float(jnp.linalg.norm(env.ee_position(final) - env.goal_position(final)))
+    start = float(jnp.linalg.norm(env.ee_position(traj.obs[0]) - env.goal_position(traj.obs[0])))
+    sq_dist = lambda t: float(jnp.sum(jnp.square(env.ee_position(t.next_obs) - env.goal_position(t.next_obs))))  # noqa: E731
+    print(f"reacher MPC: distance {start:.3f} -> {distance:.3f} m, return "
+          f"{float(traj.returns):.2f} (zero-action {float(zero.returns):.2f}), summed squared "
+          f"distance {sq_dist(traj):.2f} (zero-action {sq_dist(zero):.2f})")
+    assert distance < 0.1
+    # In 60 steps the 0.01 ||a||^2 torque penalty of reaching 1 m eats most of the gain, so the
+    # return is compared on its distance term, which MPC must cut by more than half.
+    assert sq_dist(traj) < 0.5 * sq_dist(zero)

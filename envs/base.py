@@ -16,6 +16,8 @@ import mujoco
 import numpy as np
 from flax import struct
 from mujoco import mjx
+from mujoco.mjx._src import forward as _mjx_forward
+from mujoco.mjx._src import scan as _mjx_scan
 
 ASSET_DIR = os.path.dirname(os.path.abspath(__file__))
 
@@ -42,13 +44,51 @@ class EnvConfig:
     # the 20-iteration trajectories to printed precision and is 1.3-3.5x faster batched.
     solver_iterations: int = 4
     ls_iterations: int = 4
+    # RK4 models only: run the four RK4 stages as a rolled loop (mjx.step compiles four copies
+    # of ``forward``). Same physics, a fraction of the compile time; see ``rk4_step_rolled``.
+    rolled_rk4: bool = True
+
+
+def rk4_step_rolled(m: mjx.Model, d: mjx.Data) -> mjx.Data:
+    """``mjx.step`` for an RK4 model with all four RK stages in one rolled ``lax.scan``.
+
+    Follows ``mujoco.mjx._src.forward.rungekutta4`` (mujoco-mjx 3.17), which runs ``forward``
+    once and then three stages in a scan with ``unroll=3``, so XLA compiles four copies of
+    ``forward``. Here the first stage is the scan's first iteration (tableau a = 0, i.e. the
+    state itself), so XLA compiles one ``forward``: the same arithmetic, a fraction of the
+    compile time.
+    """
+    F = _mjx_forward
+    dt = m.opt.timestep
+    d0 = d
+    A, B = F._RK4_A, F._RK4_B  # noqa: N806 (Butcher tableau, stages 2-4)
+    a_stage = jnp.concatenate([jnp.zeros(1), jnp.diag(A)])  # state = d0 + a * dt * (previous k)
+    t_stage = d.time + jnp.concatenate([jnp.zeros(1), jnp.tril(A).sum(axis=0)]) * dt
+    integrate_fn = lambda *args: F._integrate_pos(*args, dt=dt)  # noqa: E731
+
+    def stage(carry, x):
+        qvel, qacc, act_dot, kqvel, d = carry
+        a, b, t = x
+        dqvel, dqacc, dact_dot = jax.tree_util.tree_map(lambda k: a * k, (kqvel, d.qacc, d.act_dot))
+        kqpos = _mjx_scan.flat(m, integrate_fn, "jqv", "q", m.jnt_type, d0.qpos, dqvel)
+        kqvel = d0.qvel + dqacc * dt
+        d = d.replace(qpos=kqpos, qvel=kqvel, act=d0.act + dact_dot * dt, time=t)
+        d = mjx.forward(m, d)
+        return (qvel + b * kqvel, qacc + b * d.qacc, act_dot + b * d.act_dot, kqvel, d), None
+
+    zeros = jax.tree_util.tree_map(jnp.zeros_like, (d.qvel, d.qacc, d.act_dot))
+    abt = jnp.stack([a_stage, jnp.asarray(B), t_stage], axis=1)
+    (qvel, qacc, act_dot, _, d1), _ = jax.lax.scan(stage, (*zeros, d.qvel, d), abt)
+    d = d1.replace(qpos=d0.qpos, qvel=d0.qvel, act=d0.act, time=d0.time)
+    return F._advance(m, d, act_dot, qacc, qvel)
 
 
 class MjxEnv:
     """Base class: compiles the task's MJCF once, exposes the C model and the MJX model.
 
-    Subclasses set ``xml_file`` and implement ``_reset_qpos_qvel``, ``_observe``, ``_reward``,
-    ``cost`` and optionally ``model_input``.
+    Subclasses set ``xml_file`` and implement ``_reset_qpos_qvel``, ``_observe``, ``_goal``,
+    ``_reward``, ``cost`` and optionally ``model_input`` and ``qpos_qvel_from_obs`` (where the
+    observation is a full state; a perfect-model planner needs it).
     """
 
     name: str = "base"
@@ -65,6 +105,8 @@ class MjxEnv:
         self._data_template = mjx.make_data(self.mjx_model, impl="jax")
         self.action_low = np.asarray(self.mj_model.actuator_ctrlrange[:, 0], np.float32)
         self.action_high = np.asarray(self.mj_model.actuator_ctrlrange[:, 1], np.float32)
+        rk4 = self.mj_model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
+        self._physics_step = rk4_step_rolled if (rk4 and self.config.rolled_rk4) else mjx.step
 
     # ------------------------------------------------------------------ properties
     @property
@@ -99,15 +141,29 @@ class MjxEnv:
         data = data.replace(ctrl=action)
 
         def substep(d, _):
-            return mjx.step(self.mjx_model, d), None
+            return self._physics_step(self.mjx_model, d), None
 
         data, _ = jax.lax.scan(substep, data, None, length=self.config.frame_skip)
+        # mjx.step (like mj_step) leaves xpos/subtree_com at the state *before* the last
+        # integration; refresh the position-dependent quantities so observations and rewards
+        # read the state that qpos now holds (cheap: no collision or constraint solve).
+        data = mjx.com_pos(self.mjx_model, mjx.kinematics(self.mjx_model, data))
         return data
 
     def reset(self, key: jax.Array) -> EnvState:
         """Sample an initial state."""
-        qpos, qvel = self._reset_qpos_qvel(key)
-        data = self.pipeline_init(qpos.astype(jnp.float32), qvel.astype(jnp.float32))
+        return self.init_state(*self._reset_qpos_qvel(key))
+
+    def init_state(self, qpos: jax.Array, qvel: jax.Array) -> EnvState:
+        """The ``EnvState`` at joint state ``(qpos, qvel)`` (step counter 0)."""
+        qpos, qvel = jnp.asarray(qpos, jnp.float32), jnp.asarray(qvel, jnp.float32)
+        nq, nv = self.mj_model.nq, self.mj_model.nv
+        if qpos.shape != (nq,) or qvel.shape != (nv,):
+            raise ValueError(
+                f"{self.name}: expected qpos ({nq},) and qvel ({nv},), got {qpos.shape} and "
+                f"{qvel.shape} (vmap for batches)"
+            )
+        data = self.pipeline_init(qpos, qvel)
         obs = self._observe(data)
         zero = jnp.zeros((), jnp.float32)
         return EnvState(
@@ -122,6 +178,11 @@ class MjxEnv:
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
         """Advance one control step. ``done`` turns 1 at the horizon (no early termination)."""
         action = jnp.asarray(action, jnp.float32)
+        if action.shape != (self.action_size,):
+            raise ValueError(
+                f"{self.name}: expected an action of shape ({self.action_size},), got "
+                f"{action.shape} (vmap for batches)"
+            )
         data = self.pipeline_step(state.data, action)
         obs = self._observe(data)
         reward = self._reward(state.data, data, state.obs, action, obs)
@@ -150,6 +211,16 @@ class MjxEnv:
     def cost(self, obs: jax.Array, action: jax.Array, next_obs: jax.Array) -> jax.Array:
         """The planner's per-step cost from observations only (no ``mjx.Data``)."""
         raise NotImplementedError
+
+    def _check_transition(self, obs, action, next_obs) -> None:
+        """Shape guard for ``cost``: one unbatched transition (a batch would be summed over)."""
+        o, a = self.observation_size, self.action_size
+        shapes = (jnp.shape(obs), jnp.shape(action), jnp.shape(next_obs))
+        if shapes != ((o,), (a,), (o,)):
+            raise ValueError(
+                f"{self.name}.cost takes one transition obs ({o},), action ({a},), next_obs "
+                f"({o},); got {shapes} (vmap for batches)"
+            )
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.config})"

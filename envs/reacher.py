@@ -1,0 +1,127 @@
+"""PETS PR2 Reacher: a 7-DoF arm reaches a random 3-D goal (``reacher.xml``)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import mujoco
+from mujoco import mjx
+
+from .base import EnvConfig, MjxEnv
+
+# Offsets along the PR2 arm chain (body frames of reacher.xml / pusher.xml).
+SHOULDER_LIFT_OFFSET = 0.1  # shoulder_pan -> shoulder_lift, along x
+UPPER_ARM_LENGTH = 0.4  # upper_arm_roll -> elbow_flex
+FOREARM_LENGTH = 0.321  # forearm_roll -> wrist_flex
+# Midpoint of the two finger-tip bodies in the wrist frame: 0.07691 + 0.09137 along x.
+FINGER_TIP_MIDPOINT = (0.16828, 0.0, 0.0)
+
+
+def _rot(axis: int, angle: jax.Array) -> jax.Array:
+    """Rotation matrix ``[..., 3, 3]`` about coordinate ``axis`` (0=x, 1=y, 2=z), right-handed."""
+    c, s = jnp.cos(angle), jnp.sin(angle)
+    one, zero = jnp.ones_like(c), jnp.zeros_like(c)
+    if axis == 0:
+        rows = [[one, zero, zero], [zero, c, -s], [zero, s, c]]
+    elif axis == 1:
+        rows = [[c, zero, s], [zero, one, zero], [-s, zero, c]]
+    else:
+        rows = [[c, -s, zero], [s, c, zero], [zero, zero, one]]
+    return jnp.stack([jnp.stack(r, axis=-1) for r in rows], axis=-2)
+
+
+def arm_point(angles: jax.Array, shoulder_pos, tool_offset) -> jax.Array:
+    """World position of ``tool_offset`` (wrist_roll frame) for PR2 arm joint ``angles[..., 7]``.
+
+    Closed-form forward kinematics of the chain pan(z) -> lift(y) -> upper-arm roll(x) ->
+    elbow(y) -> forearm roll(x) -> wrist flex(y) -> wrist roll(x), shared by Reacher and Pusher.
+    """
+    angles = jnp.asarray(angles)
+    if angles.shape[-1] != 7:
+        raise ValueError(f"expected 7 arm joint angles in the last axis, got shape {angles.shape}")
+    q = [angles[..., i] for i in range(7)]
+    axes = (2, 1, 0, 1, 0, 1, 0)
+    # Translation applied in the frame reached after each joint (then the next joint follows).
+    offsets = (
+        (SHOULDER_LIFT_OFFSET, 0.0, 0.0),
+        (0.0, 0.0, 0.0),
+        (UPPER_ARM_LENGTH, 0.0, 0.0),
+        (0.0, 0.0, 0.0),
+        (FOREARM_LENGTH, 0.0, 0.0),
+        (0.0, 0.0, 0.0),
+        tuple(tool_offset),
+    )
+    pos = jnp.broadcast_to(jnp.asarray(shoulder_pos, angles.dtype), angles.shape[:-1] + (3,))
+    rot = jnp.broadcast_to(jnp.eye(3, dtype=angles.dtype), angles.shape[:-1] + (3, 3))
+    for axis, angle, offset in zip(axes, q, offsets):
+        rot = rot @ _rot(axis, angle)
+        if any(offset):
+            pos = pos + jnp.einsum("...ij,j->...i", rot, jnp.asarray(offset, angles.dtype))
+    return pos
+
+
+@dataclasses.dataclass(frozen=True)
+class ReacherConfig(EnvConfig):
+    frame_skip: int = 2  # control step 0.02 s
+    horizon: int = 150
+    goal_std: float = 0.1  # goal = (0, 0.25, 0) + N(0, goal_std^2) per axis
+
+
+class Reacher(MjxEnv):
+    """Reach a random goal with the finger tips.
+
+    obs (17) = arm angles qpos[0:7], goal qpos[7:10], arm velocities qvel[0:7].
+    reward (state after the action) = -||ee - goal||^2 - 0.01 ||a||^2.
+    """
+
+    name = "reacher"
+    xml_file = "reacher.xml"
+    config_class = ReacherConfig
+    shoulder_pos = (0.0, -0.188, 0.0)
+
+    def __init__(self, config: ReacherConfig | None = None):
+        super().__init__(config)
+        body = lambda n: mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_BODY, n)  # noqa: E731
+        self._tip_ids = jnp.asarray([body("l_finger_tip"), body("r_finger_tip")])
+        self._target_id = body("target")
+        self._qpos0 = jnp.asarray(self.mj_model.qpos0, jnp.float32)
+
+    # ------------------------------------------------------------------ public helpers
+    def ee_position(self, obs: jax.Array) -> jax.Array:
+        """End effector (finger-tip midpoint) from the arm angles in ``obs[..., 0:7]``."""
+        return arm_point(obs[..., 0:7], self.shoulder_pos, FINGER_TIP_MIDPOINT)
+
+    def goal_position(self, obs: jax.Array) -> jax.Array:
+        return obs[..., 7:10]
+
+    def cost(self, obs: jax.Array, action: jax.Array, next_obs: jax.Array) -> jax.Array:
+        """||ee(next_obs) - goal||^2 + 0.01 ||a||^2 (exactly minus the reward)."""
+        self._check_transition(obs, action, next_obs)
+        dist = self.ee_position(next_obs) - self.goal_position(next_obs)
+        return jnp.sum(dist**2) + 0.01 * jnp.sum(jnp.square(action))
+
+    def qpos_qvel_from_obs(self, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """The full state behind ``obs`` (the goal does not move: its velocity is 0)."""
+        qpos = obs[..., 0:10]
+        qvel = jnp.concatenate([obs[..., 10:17], jnp.zeros_like(obs[..., 7:10])], axis=-1)
+        return qpos, qvel
+
+    # ------------------------------------------------------------------ task hooks
+    def _reset_qpos_qvel(self, key):
+        noise = self.config.goal_std * jax.random.normal(key, (3,), jnp.float32)
+        qpos = self._qpos0.at[7:10].add(noise)
+        return qpos, jnp.zeros((self.mj_model.nv,), jnp.float32)
+
+    def _observe(self, data: mjx.Data) -> jax.Array:
+        return jnp.concatenate([data.qpos[0:10], data.qvel[0:7]])
+
+    def _goal(self, data: mjx.Data) -> jax.Array:
+        return data.qpos[7:10]
+
+    def _reward(self, data_before, data_after, obs_before, action, obs_after):
+        # From the simulated bodies, independent of the closed-form FK used by ``cost``.
+        ee = jnp.mean(data_after.xpos[self._tip_ids], axis=0)
+        dist = ee - data_after.xpos[self._target_id]
+        return -jnp.sum(dist**2) - 0.01 * jnp.sum(jnp.square(action))

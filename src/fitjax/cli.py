@@ -1,0 +1,236 @@
+"""``python train.py``: train FIT (or the PETS baseline) with progress, metrics, checkpoints
+and plots. Run ``python train.py --help`` for every option."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+import time
+
+DEFAULTS = dict(env="reacher", algo="fit", learner="linear", preset="cpu", iterations=10)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from fitjax import envs
+    from fitjax.presets import PRESETS
+
+    p = argparse.ArgumentParser(
+        prog="train.py",
+        description="Train a model-free learner from an improving PETS supervisor (FIT), "
+        "or run the PETS baseline. Without flags: a short FIT run on Reacher.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--env", default=DEFAULTS["env"], choices=envs.names(), help="task")
+    p.add_argument("--algo", default=DEFAULTS["algo"], choices=["fit", "pets"],
+                   help="FIT (learner collects, supervisor labels) or the PETS baseline")
+    p.add_argument("--learner", default=DEFAULTS["learner"], choices=["linear", "mlp"],
+                   help="linear ridge policy (alpha=1) or 2x20 ReLU MLP trained with Adam")
+    p.add_argument("--preset", default=DEFAULTS["preset"], choices=list(PRESETS),
+                   help="supervisor size: paper (5x3x500), pets (original), cpu, smoke")
+    p.add_argument("--iterations", type=int, default=DEFAULTS["iterations"],
+                   help="training iterations after the initial random rollout")
+    p.add_argument("--seed", type=int, default=0, help="PRNG seed")
+    p.add_argument("--out", default=None, help="run folder (default runs/ALGO-ENV-LEARNER-PRESET-sSEED)")
+    p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
+    p.add_argument("--checkpoint-every", type=int, default=5, help="save a checkpoint every k iterations")
+    p.add_argument("--eval-every", type=int, default=1,
+                   help="roll out the MPC supervisor every k iterations (0: never; FIT only)")
+    p.add_argument("--rollouts", type=int, default=1, help="learner rollouts per iteration, in parallel")
+    p.add_argument("--beta", type=float, default=0.0,
+                   help="DAgger beta: probability of executing the supervisor's action while collecting")
+    p.add_argument("--beta-decay", type=float, default=1.0, help="beta_i = beta * beta_decay**i")
+    p.add_argument("--refresh-labels", action="store_true",
+                   help="relabel the whole aggregate with the newest supervisor each iteration")
+    p.add_argument("--precision", choices=["float32", "bfloat16"], default=None,
+                   help="ensemble matmul inputs (accumulation stays float32); default: the preset's")
+    p.add_argument("--population", type=int, default=None, help="override the CEM population")
+    p.add_argument("--particles", type=int, default=None, help="override the TS-inf particle count")
+    p.add_argument("--plan-horizon", type=int, default=None, help="override the planning horizon")
+    p.add_argument("--learner-epochs", type=int, default=None, help="MLP learner epochs per refit")
+    p.add_argument("--env-horizon", type=int, default=None, help="override the episode length")
+    p.add_argument("--stop-after", type=int, default=None,
+                   help="stop (with a checkpoint) after this many iterations in this invocation; "
+                   "continue later with --resume (for time-limited jobs)")
+    p.add_argument("--regret", action="store_true",
+                   help="FIT: at the end, relabel all stored states with the final supervisor and "
+                   "write the empirical regret (regret.json, regret.png)")
+    p.add_argument("--regret-states", type=int, default=None,
+                   help="with --regret: states per iteration to relabel (default: all)")
+    p.add_argument("--no-plot", action="store_true", help="skip the PNG plots at the end")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+def config_from_args(args):
+    from fitjax.cem import CEMConfig  # noqa: F401  (import keeps errors local)
+    from fitjax.config import make_config
+    from fitjax.learners import LearnerConfig
+
+    for name in ("iterations", "checkpoint_every", "rollouts"):
+        if getattr(args, name) < 1:
+            raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    learner_cfg = LearnerConfig(kind=args.learner)
+    if args.learner_epochs is not None:
+        learner_cfg = dataclasses.replace(learner_cfg, epochs=args.learner_epochs)
+    cfg = make_config(
+        env=args.env, preset=args.preset, algo=args.algo, iterations=args.iterations,
+        learner_config=learner_cfg, rollouts_per_iteration=args.rollouts, beta=args.beta,
+        beta_decay=args.beta_decay, refresh_labels=args.refresh_labels,
+        eval_supervisor_every=args.eval_every,
+        env_overrides=(("horizon", args.env_horizon),) if args.env_horizon else (),
+    )
+    planner, ensemble = cfg.planner, cfg.ensemble
+    if args.precision:
+        ensemble = dataclasses.replace(ensemble, precision=args.precision)
+    if args.plan_horizon:
+        planner = dataclasses.replace(planner, horizon=args.plan_horizon)
+    if args.particles:
+        planner = dataclasses.replace(planner, num_particles=args.particles)
+    if args.population:
+        cem = planner.cem
+        planner = dataclasses.replace(
+            planner, cem=dataclasses.replace(cem, population=args.population,
+                                             elites=max(1, min(cem.elites, args.population // 10 or 1))))
+    return dataclasses.replace(cfg, planner=planner, ensemble=ensemble).validate()
+
+
+def make_algorithm(cfg):
+    """(env, init, step, return-metric names) for a RunConfig."""
+    from fitjax import envs
+    from fitjax.fit import make_fit
+    from fitjax.pets import make_pets
+
+    env = envs.make(cfg.env, **dict(cfg.env_overrides))
+    init, step = (make_fit if cfg.algo == "fit" else make_pets)(cfg, env)
+    return env, init, step
+
+
+def _fail(msg: str) -> int:
+    print(f"train.py: error: {msg}", file=sys.stderr)
+    return 2
+
+
+def train(args) -> int:
+    import jax
+    from tqdm import tqdm
+
+    import fitjax
+    from fitjax import checkpoint, runs
+    from fitjax.config import config_from_dict
+
+    fitjax.enable_compilation_cache()
+    cfg = config_from_args(args)
+    out = args.out or os.path.join(
+        "runs", f"{cfg.algo}-{cfg.env}-{cfg.learner.kind if cfg.algo == 'fit' else 'mpc'}-{cfg.preset}-s{args.seed}")
+    ckpt_dir = os.path.join(os.path.abspath(out), runs.CHECKPOINT_DIR)
+    config_path = os.path.join(out, runs.CONFIG_FILE)
+
+    if args.resume:
+        if not os.path.exists(config_path):
+            return _fail(f"--resume: {out!r} holds no run (missing {runs.CONFIG_FILE})")
+        with open(config_path) as f:
+            saved = json.load(f)
+        saved_cfg = config_from_dict(saved["config"])
+        if dataclasses.replace(saved_cfg, iterations=cfg.iterations) != dataclasses.replace(cfg, iterations=cfg.iterations):
+            print("note: --resume uses the configuration saved in the run folder", file=sys.stderr)
+        if cfg.iterations != saved_cfg.iterations:
+            return _fail(
+                f"--resume: the run was created for {saved_cfg.iterations} iterations (buffer sizes "
+                f"depend on it); pass --iterations {saved_cfg.iterations}")
+        cfg, seed = saved_cfg, saved["seed"]
+    else:
+        seed = args.seed
+        if os.path.exists(os.path.join(out, runs.METRICS_FILE)):
+            return _fail(f"{out!r} already holds a run; use --resume to continue it or a new --out")
+        os.makedirs(out, exist_ok=True)
+        with open(config_path, "w") as f:
+            json.dump({"config": dataclasses.asdict(cfg), "seed": seed}, f, indent=2, sort_keys=True)
+        with open(os.path.join(out, runs.VERSIONS_FILE), "w") as f:
+            json.dump(runs.versions(), f, indent=2)
+
+    from fitjax.presets import get_preset
+
+    preset = dataclasses.replace(get_preset(cfg.preset, cfg.env), ensemble=cfg.ensemble, planner=cfg.planner)
+    print(f"{cfg.algo.upper()} on {cfg.env}, {cfg.iterations} iterations, seed {seed} -> {out}")
+    print(preset.describe() + (f"; learner {cfg.learner.kind}" if cfg.algo == "fit" else ""))
+
+    env, init, step = make_algorithm(cfg)
+    t0 = time.perf_counter()
+    init_jit = jax.jit(init)
+    state = init_jit(jax.random.PRNGKey(seed))
+    start = 0
+    if args.resume:
+        state, start = checkpoint.restore(ckpt_dir, jax.eval_shape(init_jit, jax.random.PRNGKey(seed)))
+        runs.truncate_metrics(out, start)
+        print(f"resumed from checkpoint at iteration {start}")
+    step_jit = jax.jit(step)
+    compiled = step_jit.lower(state).compile()
+    print(f"compiled init + step in {time.perf_counter() - t0:.1f} s")
+
+    ret_key = "learner_return" if cfg.algo == "fit" else "pets_return"
+    stop = cfg.iterations if args.stop_after is None else min(cfg.iterations, start + args.stop_after)
+    bar = tqdm(range(start, stop), initial=start, total=cfg.iterations,
+               disable=args.quiet, dynamic_ncols=True, desc=f"{cfg.algo}/{cfg.env}")
+    for i in bar:
+        t = time.perf_counter()
+        new_state, metrics = compiled(state)
+        metrics = runs.to_python(jax.device_get(metrics))
+        metrics["seconds"] = time.perf_counter() - t
+        if metrics.get("nonfinite"):
+            runs.append_metrics(out, [metrics])
+            bar.close()
+            return _fail(
+                f"NaN/inf in training at iteration {i + 1} (metrics written to {out}); the last "
+                f"good checkpoint is kept in {ckpt_dir}. Try a smaller learning rate or another seed.")
+        if metrics.get("overflowed"):
+            bar.close()
+            return _fail("a dataset buffer overflowed: more iterations ran than the run was sized for")
+        state = new_state
+        runs.append_metrics(out, [metrics])
+        post = {"ret": f"{metrics[ret_key]:.1f}", "s/it": f"{metrics['seconds']:.1f}"}
+        if metrics.get("supervisor_return") is not None:
+            post["sup"] = f"{metrics['supervisor_return']:.1f}"
+        bar.set_postfix(post)
+        if args.quiet:
+            print(json.dumps({k: metrics[k] for k in ("iteration", ret_key, "seconds")}))
+        if (i + 1) % args.checkpoint_every == 0 or i + 1 == stop:
+            checkpoint.save(ckpt_dir, i + 1, state)
+    bar.close()
+    rows = runs.read_metrics(out)
+    if rows:
+        last = rows[-1]
+        print("final: " + ", ".join(f"{k} {last[k]:.2f}" for k in
+                                    ("learner_return", "supervisor_return", "pets_return")
+                                    if last.get(k) is not None))
+    if not args.no_plot:
+        from fitjax.plotting import plot_returns
+
+        print(f"plot: {plot_returns([out], os.path.join(out, 'returns.png'))}")
+    if args.regret and cfg.algo == "fit" and stop == cfg.iterations:
+        from fitjax.fit_regret import analyse_run
+
+        r = analyse_run(out, args.regret_states)
+        print(f"regret: {r['regret'][-1]:.4g} after {r['iterations']} iterations, growth exponent "
+              f"{r['growth_exponent']:.2f}; wrote {os.path.join(out, 'regret.json')}")
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    from fitjax.checkpoint import CheckpointError
+
+    try:
+        return train(args)
+    except (ValueError, CheckpointError, FileNotFoundError) as err:
+        return _fail(str(err))
+    except KeyboardInterrupt:
+        print("\ninterrupted: the last checkpoint is kept; continue with --resume", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,150 @@
+"""FIT (Follow the Improving Teacher), Algorithm 1 of the paper, as a pure ``init``/``step`` pair.
+
+Each iteration i: roll out the learner pi_theta_i in the MJX environment; relabel every visited
+state with the current supervisor psi_i in one batched call; append (s, psi_i(s)) to the
+fixed-capacity DAgger aggregate; refit the learner on the aggregate; add the learner's
+(off-policy) transitions to the supervisor's data and retrain its ensemble (psi_{i+1});
+optionally roll out psi_{i+1} as an MPC controller to measure the supervisor's return.
+
+``step`` is pure and jittable, and vmaps over seeds: ``jax.jit(jax.vmap(step))(states)``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from fitjax.buffer import Buffer, buffer_add, buffer_init, buffer_set
+from fitjax.config import RunConfig
+from fitjax.dynamics import EnsembleState
+from fitjax.learners import LearnerState, make_learner
+from fitjax.rollout import batched_episodes
+from fitjax.supervisor import Supervisor, add_transitions, make_supervisor
+
+
+@struct.dataclass
+class FitState:
+    """Everything that changes during FIT. PRNG keys are raw uint32 arrays."""
+
+    key: jax.Array
+    iteration: jax.Array  # int32: iterations completed
+    learner: LearnerState
+    ensemble: EnsembleState
+    transitions: Buffer  # supervisor's model data: random start + every learner transition
+    dagger: Buffer  # aggregate (obs, label, first_label) in iteration order: rows of S_i
+    learner_history: Any  # theta_i stacked over iterations (the params that collected S_i)
+
+
+def _flat(x):
+    return x.reshape((-1,) + x.shape[2:])
+
+
+def nonfinite(tree) -> jax.Array:
+    """True if any floating leaf of ``tree`` holds a NaN or inf."""
+    flags = [~jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)
+             if jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating)]
+    return jnp.any(jnp.stack(flags)) if flags else jnp.zeros((), bool)
+
+
+def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
+    """``(init, step)`` for FIT on ``env``: ``init(key) -> FitState``,
+    ``step(state) -> (state, metrics)``; both pure, no I/O."""
+    config.validate()
+    sup: Supervisor = make_supervisor(env, config.ensemble, config.planner)
+    learner = make_learner(config.learner, env.observation_size, env.action_size,
+                           env.action_low, env.action_high)
+    horizon, rollouts = env.horizon, config.rollouts_per_iteration
+    per_iteration = horizon * rollouts
+    dagger_capacity = config.iterations * per_iteration
+    model_capacity = horizon + dagger_capacity
+    mixing = config.beta > 0.0
+
+    def collection_policy(params, obs, key):
+        learner_params, model, beta = params
+        action = learner.act(learner_params, obs, key)
+        if not mixing:
+            return action
+        coin_key, plan_key = jax.random.split(key)
+        init_mean = jnp.broadcast_to((jnp.asarray(env.action_low) + jnp.asarray(env.action_high)) / 2,
+                                     (config.planner.horizon, env.action_size))
+        use_supervisor = jax.random.uniform(coin_key) < beta
+        return jax.lax.cond(
+            use_supervisor,
+            lambda: sup.planner.plan(model, obs, plan_key, init_mean)[0][0],
+            lambda: action,
+        )
+
+    def init(key: jax.Array) -> FitState:
+        key, sup_key, learner_key = jax.random.split(key, 3)
+        ensemble_state, transitions, _ = sup.start(sup_key, model_capacity)
+        learner_state = learner.init(learner_key)
+        obs = jnp.zeros((env.observation_size,), jnp.float32)
+        act = jnp.zeros((env.action_size,), jnp.float32)
+        dagger = buffer_init(dagger_capacity, {"obs": obs, "label": act, "first_label": act})
+        history = jax.tree.map(
+            lambda p: jnp.zeros((config.iterations, *jnp.shape(p)), jnp.asarray(p).dtype),
+            learner_state.params,
+        )
+        return FitState(key=key, iteration=jnp.zeros((), jnp.int32), learner=learner_state,
+                        ensemble=ensemble_state, transitions=transitions, dagger=dagger,
+                        learner_history=history)
+
+    def step(state: FitState) -> tuple[FitState, dict]:
+        key, roll_key, label_key, refresh_key, fit_key, train_key, eval_key = jax.random.split(
+            state.key, 7)
+        model = sup.ensemble.dynamics_model(state.ensemble)  # psi_i
+        i = state.iteration
+        beta = config.beta * config.beta_decay ** i.astype(jnp.float32)
+
+        # 1. roll out the learner (optionally mixing in supervisor actions, DAgger beta)
+        traj = batched_episodes(env, collection_policy, (state.learner.params, model, beta),
+                                roll_key, rollouts)
+        history = jax.tree.map(
+            lambda h, p: jax.lax.dynamic_update_index_in_dim(h, p, jnp.minimum(i, config.iterations - 1), 0),
+            state.learner_history, state.learner.params,
+        )
+        # 2. the supervisor labels every visited state in one batched call
+        states = _flat(traj.obs)
+        labels = sup.planner.relabel(model, states, label_key)
+        dagger = buffer_add(state.dagger, {"obs": states, "label": labels, "first_label": labels})
+        if config.refresh_labels:
+            refreshed = sup.planner.relabel(model, dagger.data["obs"], refresh_key)
+            dagger = buffer_set(dagger, "label", refreshed)
+        # 3. refit the learner on the aggregate
+        learner_state, learner_metrics = learner.fit(state.learner, dagger, fit_key)
+        # 4. retrain the supervisor on all learner transitions so far (psi_{i+1})
+        transitions = add_transitions(state.transitions, traj)
+        ensemble_state, model_metrics = sup.ensemble.train(state.ensemble, transitions, train_key)
+
+        # 5. optionally evaluate psi_{i+1} as an MPC controller in the environment
+        if config.eval_supervisor_every:
+            new_model = sup.ensemble.dynamics_model(ensemble_state)
+            supervisor_return = jax.lax.cond(
+                i % config.eval_supervisor_every == 0,
+                lambda: sup.planner.mpc_episode(new_model, eval_key).returns.mean(),
+                lambda: jnp.full((), jnp.nan, jnp.float32),
+            )
+        else:
+            supervisor_return = jnp.full((), jnp.nan, jnp.float32)
+
+        new_state = FitState(key=key, iteration=i + 1, learner=learner_state,
+                             ensemble=ensemble_state, transitions=transitions, dagger=dagger,
+                             learner_history=history)
+        metrics = {
+            "iteration": i + 1,
+            "learner_return": traj.returns.mean(),
+            "supervisor_return": supervisor_return,
+            "label_learner_gap": jnp.mean(jnp.sum((labels - _flat(traj.actions)) ** 2, -1)),
+            "dataset_size": dagger.size,
+            "model_size": transitions.size,
+            "overflowed": dagger.overflowed | transitions.overflowed,
+            "nonfinite": nonfinite((learner_state.params, ensemble_state.params, labels)),
+            **{f"learner/{k}": v for k, v in learner_metrics.items()},
+            **{f"model/{k}": v for k, v in model_metrics.items()},
+        }
+        return new_state, metrics
+
+    return init, step

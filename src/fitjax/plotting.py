@@ -1,0 +1,66 @@
+"""Training curves (the paper's Figures 1c/1d/2): learner, supervisor and PETS return per
+iteration, several runs overlaid. ``python -m fitjax.plotting RUN [RUN ...] --out FIG.png``."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from fitjax.runs import read_metrics
+
+CURVES = (("learner_return", "learner", "-"), ("supervisor_return", "supervisor", "--"),
+          ("pets_return", "PETS", ":"))
+
+
+def plot_returns(run_dirs: list[str], out_path: str, title: str | None = None) -> str:
+    """Plot every return curve found in the runs' metrics; returns the PNG path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    drawn = 0
+    for run in run_dirs:
+        rows = read_metrics(run)
+        name = os.path.basename(os.path.normpath(run))
+        for key, label, style in CURVES:
+            pts = [(r["iteration"], r[key]) for r in rows if r.get(key) is not None]
+            if pts:
+                xs, ys = zip(*pts)
+                ax.plot(xs, ys, style, marker="." if len(xs) < 30 else None,
+                        label=f"{label} ({name})" if len(run_dirs) > 1 else label)
+                drawn += 1
+    if not drawn:
+        plt.close(fig)
+        raise ValueError(f"no return curves in {run_dirs}")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("return")
+    ax.set_title(title or ", ".join(os.path.basename(os.path.normpath(r)) for r in run_dirs))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(os.path.abspath(out_path)), exist_ok=True)
+    fig.savefig(out_path, dpi=120)
+    plt.close(fig)
+    return out_path
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="fitjax-plot", description=__doc__)
+    p.add_argument("runs", nargs="+", help="run folders (written by train.py)")
+    p.add_argument("--out", default=None, help="PNG path (default: FIRST_RUN/returns.png)")
+    p.add_argument("--title", default=None)
+    args = p.parse_args(argv)
+    try:
+        path = plot_returns(args.runs, args.out or os.path.join(args.runs[0], "returns.png"), args.title)
+    except (FileNotFoundError, ValueError) as err:
+        print(f"fitjax-plot: error: {err}", file=sys.stderr)
+        return 2
+    print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

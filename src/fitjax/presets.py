@@ -1,0 +1,91 @@
+"""Named supervisor presets: the PETS ensemble and the CEM/TS-inf planner settings per task.
+
+- ``paper``: the FIT paper's supervisor (5 networks x 3 hidden layers x 500 units, planning
+  horizon 25) with the original PETS CEM and TS-inf settings. Where the FIT paper and PETS
+  differ (network size), the FIT paper wins; per-layer weight decays follow PETS's 3-hidden-layer
+  pattern and learning rates follow PETS per task.
+- ``pets``: the original PETS per-task networks (Reacher 4x200, Pusher 3x200, Cartpole 3x500)
+  and learning rates.
+- ``cpu``: sized so that a 100-iteration FIT run on Reacher fits in one to two hours on a
+  2-core CPU (smaller networks, population and particle count; see README for measurements).
+- ``smoke``: tiny, for tests and CI.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from fitjax.cem import CEMConfig
+from fitjax.dynamics import EnsembleConfig
+from fitjax.planner import PlannerConfig
+
+PRESETS = ("paper", "pets", "cpu", "smoke")
+
+# Original PETS settings per task: (hidden sizes, per-layer weight decays, learning rate,
+# CEM population, CEM elites).
+_PETS_TASK = {
+    "reacher": ((200,) * 4, (2.5e-4, 5e-4, 5e-4, 5e-4, 7.5e-4), 7.5e-4, 400, 40),
+    "pusher": ((200,) * 3, (2.5e-4, 5e-4, 5e-4, 7.5e-4), 1e-3, 500, 50),
+    "cartpole": ((500,) * 3, (1e-4, 2.5e-4, 2.5e-4, 5e-4), 1e-3, 400, 40),
+}
+_THREE_LAYER_DECAYS = {
+    "reacher": (2.5e-4, 5e-4, 5e-4, 7.5e-4),
+    "pusher": (2.5e-4, 5e-4, 5e-4, 7.5e-4),
+    "cartpole": (1e-4, 2.5e-4, 2.5e-4, 5e-4),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Preset:
+    """Supervisor settings: the ensemble and the planner."""
+
+    name: str
+    ensemble: EnsembleConfig
+    planner: PlannerConfig
+
+    def describe(self) -> str:
+        e, p = self.ensemble, self.planner
+        return (
+            f"preset {self.name}: ensemble {e.num_members} x {e.hidden_sizes} "
+            f"(lr {e.learning_rate}, {e.epochs} epochs, batch {e.batch_size}, {e.precision}); "
+            f"planner horizon {p.horizon}, {p.num_particles} particles, CEM "
+            f"{p.cem.population}/{p.cem.elites} x {p.cem.iterations} it"
+        )
+
+
+def get_preset(name: str, env_name: str) -> Preset:
+    """The named preset for ``env_name``; clear errors for unknown names."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; known presets: {', '.join(PRESETS)}")
+    if env_name not in _PETS_TASK:
+        raise ValueError(
+            f"no presets for environment {env_name!r}; presets exist for: {', '.join(sorted(_PETS_TASK))}"
+        )
+    hidden, decays, lr, population, elites = _PETS_TASK[env_name]
+    cem = CEMConfig(population=population, elites=elites, iterations=5, alpha=0.1, epsilon=1e-3)
+    if name == "pets":
+        ensemble = EnsembleConfig(num_members=5, hidden_sizes=hidden, weight_decays=decays,
+                                  learning_rate=lr, epochs=5, batch_size=32)
+        planner = PlannerConfig(horizon=25, num_particles=20, cem=cem)
+    elif name == "paper":
+        ensemble = EnsembleConfig(num_members=5, hidden_sizes=(500,) * 3,
+                                  weight_decays=_THREE_LAYER_DECAYS[env_name],
+                                  learning_rate=lr, epochs=5, batch_size=32)
+        planner = PlannerConfig(horizon=25, num_particles=20, cem=cem)
+    elif name == "cpu":
+        ensemble = EnsembleConfig(num_members=5, hidden_sizes=(200,) * 3,
+                                  weight_decays=_THREE_LAYER_DECAYS[env_name],
+                                  learning_rate=lr, epochs=5, batch_size=32)
+        planner = PlannerConfig(
+            horizon=15, num_particles=5,
+            cem=CEMConfig(population=100, elites=10, iterations=5, alpha=0.1, epsilon=1e-3),
+        )
+    else:  # smoke
+        ensemble = EnsembleConfig(num_members=2, hidden_sizes=(32, 32),
+                                  weight_decays=(2.5e-5, 5e-5, 7.5e-5),
+                                  learning_rate=1e-3, epochs=2, batch_size=32)
+        planner = PlannerConfig(
+            horizon=5, num_particles=2,
+            cem=CEMConfig(population=32, elites=4, iterations=2, alpha=0.1, epsilon=1e-3),
+        )
+    return Preset(name=name, ensemble=ensemble, planner=planner)

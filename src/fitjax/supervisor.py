@@ -1,0 +1,56 @@
+"""The improving supervisor shared by FIT and PETS: a probabilistic ensemble plus a TS-inf CEM
+planner, started the PETS way from one rollout of uniform random actions."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from fitjax.buffer import Buffer, buffer_add, buffer_init
+from fitjax.dynamics import Ensemble, EnsembleConfig, EnsembleState, make_ensemble
+from fitjax.planner import Planner, PlannerConfig, make_planner
+from fitjax.rollout import Trajectory, batched_episodes, uniform_random_policy
+
+
+class Supervisor(NamedTuple):
+    """The pieces of a PETS supervisor for one environment."""
+
+    env: object
+    ensemble: Ensemble
+    planner: Planner
+
+    def empty_transitions(self, capacity: int) -> Buffer:
+        obs = jnp.zeros((self.env.observation_size,), jnp.float32)
+        act = jnp.zeros((self.env.action_size,), jnp.float32)
+        return buffer_init(capacity, {"obs": obs, "action": act, "next_obs": obs})
+
+    def start(self, key: jax.Array, capacity: int) -> tuple[EnsembleState, Buffer, dict]:
+        """PETS start: one uniform-random rollout, then the first model fit (psi_1)."""
+        init_key, roll_key, train_key = jax.random.split(key, 3)
+        ensemble_state = self.ensemble.init(init_key)
+        traj = batched_episodes(self.env, uniform_random_policy(self.env), None, roll_key, 1)
+        transitions = add_transitions(self.empty_transitions(capacity), traj)
+        ensemble_state, metrics = self.ensemble.train(ensemble_state, transitions, train_key)
+        return ensemble_state, transitions, {"random_return": traj.returns.mean(), **metrics}
+
+
+def make_supervisor(env, ensemble_config: EnsembleConfig, planner_config: PlannerConfig) -> Supervisor:
+    """Build the ensemble (with the env's model-input hook) and the planner over it."""
+    if planner_config.num_particles % ensemble_config.num_members:
+        raise ValueError(
+            f"TS-inf binds particles to ensemble members: num_particles "
+            f"({planner_config.num_particles}) must be a multiple of num_members "
+            f"({ensemble_config.num_members})"
+        )
+    ensemble = make_ensemble(ensemble_config, env.observation_size, env.action_size,
+                             preprocess=env.model_input)
+    return Supervisor(env=env, ensemble=ensemble, planner=make_planner(env, planner_config))
+
+
+def add_transitions(buffer: Buffer, traj: Trajectory) -> Buffer:
+    """Append every (obs, action, next_obs) of a batch of episodes."""
+    flat = lambda x: x.reshape((-1,) + x.shape[2:])
+    return buffer_add(buffer, {"obs": flat(traj.obs), "action": flat(traj.actions),
+                               "next_obs": flat(traj.next_obs)})

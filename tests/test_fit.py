@@ -28,35 +28,68 @@ def _config(**kw):
     return make_config(env="cartpole", preset="smoke", learner="linear", iterations=3, **kw)
 
 
-def test_step_compiles_once_and_fills_the_aggregate(short_env):
+@pytest.fixture(scope="module")
+def fit_run(short_env):
+    """Three jitted FIT steps on a short Cartpole, counting traces."""
     traces = []
-    init, step = make_fit(_config(), short_env)
+    cfg = _config()
+    init, step = make_fit(cfg, short_env)
 
     def counted(state):
         traces.append(1)
         return step(state)
 
     step_jit = jax.jit(counted)
-    state = jax.jit(init)(jax.random.PRNGKey(0))
-    assert int(state.transitions.size) == HORIZON  # the random start
-    sizes = []
+    s0 = jax.jit(init)(jax.random.PRNGKey(0))
+    state, history = s0, []
     for _ in range(3):
         state, metrics = step_jit(state)
-        sizes.append(int(metrics["dataset_size"]))
-    assert len(traces) == 1
-    assert sizes == [HORIZON, 2 * HORIZON, 3 * HORIZON]
+        history.append(jax.device_get(metrics))
+    return {"cfg": cfg, "init": init, "step": step, "s0": s0, "state": state,
+            "metrics": history, "traces": traces}
+
+
+def test_step_compiles_once_and_fills_the_aggregate(short_env, fit_run):
+    state, history = fit_run["state"], fit_run["metrics"]
+    assert int(fit_run["s0"].transitions.size) == HORIZON  # the random start
+    assert len(fit_run["traces"]) == 1
+    assert [int(m["dataset_size"]) for m in history] == [HORIZON, 2 * HORIZON, 3 * HORIZON]
     assert int(state.transitions.size) == 4 * HORIZON
-    assert not bool(metrics["overflowed"]) and not bool(metrics["nonfinite"])
+    assert not bool(history[-1]["overflowed"]) and not bool(history[-1]["nonfinite"])
     # the history holds the learner that collected each iteration's states
     w_hist = jax.tree.leaves(state.learner_history)[0]
     assert w_hist.shape[0] == 3
+    np.testing.assert_allclose(jax.tree.leaves(state.learner_history)[0][0],
+                               jax.tree.leaves(fit_run["s0"].learner.params)[0])
     # labels are the supervisor's actions, inside the bounds
     labels = state.dagger.data["label"][: int(state.dagger.size)]
     assert np.all(labels <= short_env.action_high + 1e-5)
     assert np.all(labels >= short_env.action_low - 1e-5)
 
 
-def test_vmap_over_seeds_and_scan(short_env):
+def test_scan_equals_repeated_steps(fit_run):
+    step = fit_run["step"]
+    _, hist = jax.jit(lambda s: jax.lax.scan(lambda c, _: step(c), s, None, length=3))(fit_run["s0"])
+    np.testing.assert_allclose(hist["learner_return"],
+                               [m["learner_return"] for m in fit_run["metrics"]], rtol=1e-4, atol=1e-3)
+
+
+def test_regret_of_a_fit_run(short_env, fit_run):
+    from fitjax.fit_regret import compute_regret
+
+    r = compute_regret(fit_run["cfg"], short_env, fit_run["state"], jax.random.PRNGKey(0))
+    assert r["iterations"] == 3 and len(r["regret"]) == 3
+    gaps = np.asarray(r["loss_theta_i"]) - np.asarray(r["loss_theta_star"])
+    np.testing.assert_allclose(r["regret"], np.cumsum(gaps), rtol=1e-5, atol=1e-5)
+    # theta* is the hindsight minimiser of the summed losses
+    assert sum(r["loss_theta_star"]) <= sum(r["loss_theta_i"]) + 1e-5
+    assert np.all(np.isfinite(r["supervisor_convergence"]))
+    assert len(r["theorem1_bound"]) == 3
+    with pytest.raises(ValueError, match="at least 2"):
+        compute_regret(fit_run["cfg"], short_env, fit_run["s0"], jax.random.PRNGKey(0))
+
+
+def test_vmap_over_seeds(short_env):
     init, step = make_fit(_config(), short_env)
     states = jax.jit(jax.vmap(init))(jax.random.split(jax.random.PRNGKey(1), 2))
     states, metrics = jax.jit(jax.vmap(step))(states)
@@ -64,23 +97,7 @@ def test_vmap_over_seeds_and_scan(short_env):
     assert np.all(np.isfinite(metrics["learner_return"]))
     # different seeds, different data
     assert not np.allclose(states.dagger.data["obs"][0], states.dagger.data["obs"][1])
-
-    run = jax.jit(lambda s: jax.lax.scan(lambda c, _: step(c), s, None, length=2))
-    final, history = run(init(jax.random.PRNGKey(2)))
-    assert history["learner_return"].shape == (2,)
-    assert int(final.iteration) == 2
-
-
-def test_scan_equals_repeated_steps(short_env):
-    init, step = make_fit(_config(), short_env)
-    s0 = jax.jit(init)(jax.random.PRNGKey(3))
-    step_jit = jax.jit(step)
-    s, r = s0, []
-    for _ in range(2):
-        s, m = step_jit(s)
-        r.append(float(m["learner_return"]))
-    _, hist = jax.jit(lambda s: jax.lax.scan(lambda c, _: step(c), s, None, length=2))(s0)
-    np.testing.assert_allclose(hist["learner_return"], r, rtol=1e-4, atol=1e-3)
+    assert np.all(np.asarray(states.iteration) == 1)
 
 
 def test_supervisor_evaluation_and_beta_mixing(short_env):

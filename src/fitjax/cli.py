@@ -10,7 +10,7 @@ import os
 import sys
 import time
 
-DEFAULTS = dict(env="reacher", algo="fit", learner="linear", preset="cpu", iterations=10)
+DEFAULTS = dict(env="reacher", algo="fit", learner="linear", preset="cpu", iterations=5)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -73,11 +73,16 @@ def get_preset(name: str, env_name: str) -> Preset:
                                   learning_rate=lr, epochs=5, batch_size=32)
         planner = PlannerConfig(horizon=25, num_particles=20, cem=cem)
     elif name == "cpu":
-        ensemble = EnsembleConfig(num_members=5, hidden_sizes=(200,) * 3,
-                                  weight_decays=_THREE_LAYER_DECAYS[env_name],
+        # Planning horizon stays at PETS's 25: with a perfect model, horizon 10-15 stalls the
+        # Reacher arm short of the goal (it cannot see far enough ahead for moving to pay off
+        # against the torque cost). The savings come from a 2x200 network, population 100 and
+        # 5 particles (one per member).
+        ensemble = EnsembleConfig(num_members=5, hidden_sizes=(200, 200),
+                                  weight_decays=(2.5e-4, 5e-4, 7.5e-4) if env_name != "cartpole"
+                                  else (1e-4, 2.5e-4, 5e-4),
                                   learning_rate=lr, epochs=5, batch_size=32)
         planner = PlannerConfig(
-            horizon=15, num_particles=5,
+            horizon=25, num_particles=5,
             cem=CEMConfig(population=100, elites=10, iterations=5, alpha=0.1, epsilon=1e-3),
         )
     else:  # smoke

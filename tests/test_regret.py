@@ -44,34 +44,39 @@ def _half_width(states, labels, mask):
 
 
 @jax.jit
-def _ogd_pipeline(states, labels, labels_final, mask, half_width):
+def _ogd_pipeline(states, labels, labels_final, mask, half_width, ridge):
+    """OGD vs Theorem 1; with a ridge λ > 0 the OGD uses α = λ (guaranteed by the regulariser,
+    as in the Cartpole study), otherwise the data's measured α."""
     low, high = -half_width * jnp.ones(A), half_width * jnp.ones(A)
-    consts = R.theorem1_constants(states, mask, low, high, radius=RADIUS)
-    thetas = R.projected_ogd(states, labels, mask, consts["alpha"], radius=RADIUS)
-    star = R.hindsight_linear(states, labels_final, mask, radius=RADIUS)
-    losses = R.per_iteration_losses(linear_apply, thetas, states, labels_final, mask)
+    consts = R.theorem1_constants(states, mask, low, high, radius=RADIUS, ridge=ridge)
+    alpha = jnp.where(ridge > 0, ridge, consts["alpha"])
+    thetas = R.projected_ogd(states, labels, mask, alpha, radius=RADIUS, ridge=ridge)
+    star = R.hindsight_linear(states, labels_final, mask, ridge=ridge, radius=RADIUS)
+    losses = R.per_iteration_losses(linear_apply, thetas, states, labels_final, mask,
+                                    ridge=ridge)
     star_losses = R.per_iteration_losses(linear_apply, star, states, labels_final, mask,
-                                         stacked=False)
+                                         stacked=False, ridge=ridge)
     regret = R.empirical_regret(losses, star_losses)
     f = R.supervisor_convergence(labels, labels_final, mask)
     pred = jax.vmap(linear_apply)(thetas, states)
     resid = jnp.maximum(jnp.linalg.norm(pred - labels, axis=-1),
                         jnp.linalg.norm(pred - labels_final, axis=-1))
     return {
-        **consts, "regret": regret, "f": f, "thetas": thetas,
-        "bound": R.theorem1_bound(consts["alpha"], consts["G"], consts["delta"], consts["D"], f),
+        **consts, "alpha_ogd": alpha, "regret": regret, "f": f, "thetas": thetas,
+        "bound": R.theorem1_bound(alpha, consts["G"], consts["delta"], consts["D"], f,
+                                  consts["ridge_grad"]),
         "exponent": R.growth_exponent(regret),
         "max_resid": jnp.max(jnp.where(mask > 0, resid, 0.0)),
         "theta_norm": jax.vmap(lambda p: R.tree_norm(p))(thetas),
     }
 
 
-def _run(bias_fn):
+def _run(bias_fn, ridge=0.0):
     states, labels, labels_final, mask = _problem(bias_fn)
     out = _ogd_pipeline(states, labels, labels_final, mask,
-                        _half_width(states, labels, mask))
+                        _half_width(states, labels, mask), np.float32(ridge))
     # the assumptions of Theorem 1 hold on this data
-    assert float(out["alpha"]) > 0
+    assert 0 < float(out["alpha_ogd"]) <= float(out["alpha"])
     assert float(out["max_resid"]) <= float(out["delta"])
     assert np.all(np.asarray(out["theta_norm"]) <= RADIUS * (1 + 1e-5))
     return jax.tree.map(np.asarray, out), (states, labels, labels_final, mask)
@@ -87,6 +92,33 @@ def test_ogd_improving_supervisor_below_theorem1_bound_and_sublinear():
     assert np.all(np.diff(out["bound"]) > 0)
     assert out["exponent"] < 0.5  # sublinear (bound: O(sqrt N); empirically far below)
     assert out["regret"][-1] > 0
+
+
+def test_ridge_ogd_below_theorem1_bound_as_stated():
+    # ridge λ = 1 on the whole θ: α = λ guaranteed, ||∇l_i|| ≤ 2Gδ + λ·radius = 2Gδ'
+    out, _ = _run(lambda i: 1.0 / np.sqrt(i), ridge=1.0)
+    assert float(out["alpha_ogd"]) == 1.0 and float(out["alpha"]) > 1.0
+    np.testing.assert_allclose(out["ridge_grad"], RADIUS, rtol=1e-6)
+    assert np.all(out["regret"] <= out["bound"])
+    assert out["exponent"] < 0.5
+    plain = R.theorem1_bound(out["alpha_ogd"], out["G"], out["delta"], out["D"], out["f"])
+    assert np.all(np.asarray(plain) < out["bound"])  # δ' > δ: the ridge costs bound
+
+
+def test_ogd_step_is_the_scan_body():
+    states, labels, _, mask = _problem(lambda i: 1.0 / np.sqrt(i))
+    n, kw = 6, {"ridge": 0.5, "radius": 1.0, "center": {"W": jnp.full((A, O), 0.1),
+                                                        "b": jnp.zeros(A)}}
+    thetas = jax.jit(lambda s, y, m: R.projected_ogd(s, y, m, 0.7, **kw))(
+        states[:n], labels[:n], mask[:n])
+    step = jax.jit(lambda p, s, y, m, i: R.ogd_step(p, s, y, m, i, 0.7, **kw))
+    theta = R.project_ball(kw["center"], kw["center"], kw["radius"])
+    for i in range(n):
+        for k in ("W", "b"):
+            np.testing.assert_allclose(thetas[k][i], theta[k], rtol=1e-5, atol=1e-6)
+        theta = step(theta, states[i], labels[i], mask[i], i + 1)
+        dist = R.tree_norm(jax.tree.map(jnp.subtract, theta, kw["center"]))
+        assert float(dist) <= kw["radius"] * (1 + 1e-5)
 
 
 def test_ogd_fixed_supervisor_log_regret():
@@ -110,32 +142,38 @@ def test_growth_exponent_detects_linear_regret():
     assert np.isnan(float(R.growth_exponent(-n)))  # no positive values to fit
 
 
-def _total_loss(params, states, labels, mask, stacked):
-    losses = R.per_iteration_losses(linear_apply, params, states, labels, mask, stacked=stacked)
+def _total_loss(params, states, labels, mask, stacked, ridge=0.0):
+    losses = R.per_iteration_losses(linear_apply, params, states, labels, mask, stacked=stacked,
+                                    ridge=ridge)
     return np.asarray(jnp.sum(losses, axis=-1))
 
 
-def _numpy_hindsight(states, labels, mask, ridge_alpha):
-    """Direct float64 solve of min Σ_i mean_{S_i}||W s + b − y||² + α||W||²."""
+def _numpy_hindsight(states, labels, mask, ridge):
+    """Direct float64 solve of min Σ_i [mean_{S_i}||W s + b − y||² + (λ/2)(||W||² + ||b||²)]."""
     w = (mask / mask.sum(1, keepdims=True)).reshape(-1)
     keep = w > 0
     x = states.reshape(-1, O)[keep].astype(np.float64)
     y = labels.reshape(-1, A)[keep].astype(np.float64)
     sw = np.sqrt(w[keep])[:, None]
-    xa = np.block([[sw * x, sw], [np.sqrt(ridge_alpha) * np.eye(O), np.zeros((O, 1))]])
-    ya = np.vstack([sw * y, np.zeros((O, A))])
+    xa = np.block([[sw * x, sw], [np.sqrt(0.5 * len(mask) * ridge) * np.eye(O + 1)]])
+    ya = np.vstack([sw * y, np.zeros((O + 1, A))])
     theta = np.linalg.lstsq(xa, ya, rcond=None)[0]
     return theta[:O].T, theta[O]
 
 
-@pytest.mark.parametrize("ridge_alpha", [0.0, 0.5])
-def test_hindsight_linear_is_the_minimiser(ridge_alpha):
+@pytest.mark.parametrize("ridge", [0.0, 0.5])
+def test_hindsight_linear_is_the_minimiser(ridge):
     out, (states, labels, labels_final, mask) = _run(lambda i: 1.0 / np.sqrt(i))
-    star = _hindsight(states, labels_final, mask, ridge_alpha=ridge_alpha)
-    w_np, b_np = _numpy_hindsight(states, labels_final, mask, ridge_alpha)
+    star = _hindsight(states, labels_final, mask, ridge=ridge)
+    w_np, b_np = _numpy_hindsight(states, labels_final, mask, ridge)
     np.testing.assert_allclose(star["W"], w_np, rtol=1e-4, atol=1e-4)
     np.testing.assert_allclose(star["b"], b_np, rtol=1e-4, atol=1e-4)
-    if ridge_alpha == 0.0:
+    # θ* minimises the summed regularised losses l_i (the regret's comparator)
+    total = _total_loss(star, states, labels_final, mask, stacked=False, ridge=ridge)
+    for delta in (0.01, -0.01):
+        moved = jax.tree.map(lambda x: x + delta, star)
+        assert total < _total_loss(moved, states, labels_final, mask, stacked=False, ridge=ridge)
+    if ridge == 0.0:
         star_total = _total_loss(star, states, labels_final, mask, stacked=False)
         totals = jax.vmap(lambda p: jnp.sum(R.per_iteration_losses(
             linear_apply, p, states, labels_final, mask, stacked=False)))(out["thetas"])
@@ -226,15 +264,25 @@ def test_constants_bound_and_convergence_formulas():
     np.testing.assert_allclose(c["G"], np.sqrt(5.0), rtol=1e-5)
     np.testing.assert_allclose(c["delta"], np.sqrt(8.0), rtol=1e-5)
     np.testing.assert_allclose(c["D"], 6.0)
-    # ridge r on W only: E[x xᵀ] + r diag(1, 0) -> λ_min still from the intercept direction
-    c_r = R.theorem1_constants(states[:1, :4] * 0.1, mask[:1, :4], -1.0, 1.0, ridge_alpha=1.0)
-    np.testing.assert_allclose(c_r["alpha"], 2.0 * 1.0, rtol=1e-4)
-    assert np.isinf(float(c_r["D"]))
+    assert float(c["ridge_grad"]) == 0.0
+    # ridge λ on the whole θ: α = 2 λ_min(E[x xᵀ]) + λ, E[x xᵀ] = diag(0.025, 1); the empty
+    # iteration's loss is the ridge alone (α = λ); ridge gradient λ(||centre|| + radius) on K
+    c_r = R.theorem1_constants(states[:1, :4] * 0.1, mask[:1, :4], -1.0, 1.0, ridge=1.0)
+    np.testing.assert_allclose(c_r["alpha"], 2 * 0.025 + 1.0, rtol=1e-4)
+    assert np.isinf(float(c_r["D"])) and np.isinf(float(c_r["ridge_grad"]))
+    c_e = R.theorem1_constants(states, mask, -1.0, 1.0, radius=3.0, ridge=0.5,
+                               center={"W": jnp.full((1, 1), 3.0), "b": jnp.full(1, 4.0)})
+    np.testing.assert_allclose(c_e["alpha"], 0.5, rtol=1e-6)
+    np.testing.assert_allclose(c_e["ridge_grad"], 0.5 * (5.0 + 3.0), rtol=1e-6)
 
     f = np.array([0.5, 0.25, 0.0, 0.125], np.float32)
     bound = R.theorem1_bound(2.0, 3.0, 0.5, 4.0, f)
     n = np.arange(1, 5)
     np.testing.assert_allclose(bound, (2 * 9 * 0.25 / 2.0) * (1 + np.log(n))
+                               + 2 * 3 * 4 * np.cumsum(f), rtol=1e-5)
+    # ridge: δ' = δ + ridge_grad/(2G)
+    bound_r = R.theorem1_bound(2.0, 3.0, 0.5, 4.0, f, ridge_grad=1.5)
+    np.testing.assert_allclose(bound_r, (2 * 9 * 0.75**2 / 2.0) * (1 + np.log(n))
                                + 2 * 3 * 4 * np.cumsum(f), rtol=1e-5)
     # fixed supervisor with an unbounded K: the supervisor term is 0, not nan
     assert np.all(np.isfinite(np.asarray(R.theorem1_bound(2.0, 3.0, 0.5, np.inf, 0 * f))))

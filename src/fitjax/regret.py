@@ -8,6 +8,16 @@ Stored FIT data, all padded to ``T`` states per iteration:
 
 Linear params are ``{"W": [A, O], "b": [A]}`` (:func:`fitjax.learners.linear_apply`).
 Everything here is a pure, jittable function (Python-level options are static).
+
+Ridge convention (one for every function with a ``ridge`` argument): the per-iteration loss is
+
+    l_i(θ) = E_{s∈S_i} ||π_θ(s) − ψ(s)||² + (λ/2) ||θ||²,
+
+with the penalty on the whole θ (W and b), so the regulariser alone makes every l_i
+λ-strongly convex whatever the data (the paper's "ridge regression, α = 1" is λ = 1, α = 1).
+The hindsight objective is ``Σ_i l_i`` over all N rows (penalty ``N λ/2 ||θ||²``). (The FIT
+learner's batch fit, :func:`fitjax.learners.weighted_ridge`, penalises W only, sklearn-style;
+that form leaves the intercept direction's curvature to the data, so it guarantees no α.)
 """
 
 from __future__ import annotations
@@ -18,7 +28,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from fitjax.learners import linear_apply, masked_mean, weighted_ridge
+from fitjax.learners import linear_apply, masked_mean
 
 Apply = Callable[[Any, jax.Array], jax.Array]
 
@@ -28,17 +38,29 @@ def _clean(x: jax.Array, mask: jax.Array) -> jax.Array:
     return jnp.where(mask[..., None] > 0, x, 0.0).astype(jnp.float32)
 
 
-def _iteration_loss(apply: Apply, params, states, labels, mask) -> jax.Array:
-    """``l_i(π_θ, ψ) = E_{s∈S_i} ||π_θ(s) − ψ(s)||²`` for one iteration (paper, §3.1 (3))."""
+def _tree_sq_norm(tree) -> jax.Array:
+    """``||θ||²`` of a flattened pytree (smooth at 0, unlike the square of :func:`tree_norm`)."""
+    return sum(jnp.sum(jnp.square(x)) for x in jax.tree.leaves(tree))
+
+
+def tree_norm(tree) -> jax.Array:
+    """Euclidean norm of a params pytree, flattened (the norm of K and of D)."""
+    return jnp.sqrt(_tree_sq_norm(tree))
+
+
+def iteration_loss(apply: Apply, params, states, labels, mask, ridge=0.0) -> jax.Array:
+    """``l_i(π_θ, ψ) = E_{s∈S_i} ||π_θ(s) − ψ(s)||² + (λ/2)||θ||²`` for one iteration
+    (paper, §3.1 (3); ``ridge`` = λ, see the module docstring)."""
     sq = jnp.sum(jnp.square(apply(params, _clean(states, mask)) - _clean(labels, mask)), -1)
-    return masked_mean(sq, mask)
+    return masked_mean(sq, mask) + 0.5 * ridge * _tree_sq_norm(params)
 
 
-def per_iteration_losses(apply: Apply, params, states, labels, mask, stacked: bool = True):
+def per_iteration_losses(apply: Apply, params, states, labels, mask, stacked: bool = True,
+                         ridge=0.0):
     """``[N]`` losses ``l_i(π_θi, ψ)`` (§3.1 (3)); ``stacked=False`` scores one θ on every S_i
     (e.g. θ* in hindsight)."""
     in_axes = (0 if stacked else None, 0, 0, 0)
-    return jax.vmap(lambda p, s, y, m: _iteration_loss(apply, p, s, y, m), in_axes)(
+    return jax.vmap(lambda p, s, y, m: iteration_loss(apply, p, s, y, m, ridge), in_axes)(
         params, states, labels, mask)
 
 
@@ -46,11 +68,6 @@ def _hindsight_weights(mask: jax.Array) -> jax.Array:
     """Per-state weights ``1/|S_i|``: ``Σ_n w_n e_n = Σ_i l_i``, a sum of per-iteration means."""
     mask = mask.astype(jnp.float32)
     return mask / jnp.maximum(jnp.sum(mask, axis=1, keepdims=True), 1.0)
-
-
-def tree_norm(tree) -> jax.Array:
-    """Euclidean norm of a params pytree, flattened (the norm of K and of D)."""
-    return jnp.sqrt(sum(jnp.sum(jnp.square(x)) for x in jax.tree.leaves(tree)))
 
 
 def project_ball(params, center, radius):
@@ -70,39 +87,45 @@ def _augment(states: jax.Array) -> jax.Array:
     return jnp.concatenate([states, jnp.ones(states.shape[:-1] + (1,), states.dtype)], -1)
 
 
-def _ridge_penalty(obs_size: int, ridge_alpha) -> jax.Array:
-    """``r P`` with ``P = diag(1, ..., 1, 0)``: ridge on W, none on the intercept."""
-    return ridge_alpha * jnp.diag(jnp.append(jnp.ones(obs_size), 0.0)).astype(jnp.float32)
+def _from_augmented(theta: jax.Array) -> dict:
+    """``Θ [O+1, A]`` -> ``{"W": [A, O], "b": [A]}``."""
+    return {"W": theta[:-1].T, "b": theta[-1]}
 
 
-def hindsight_linear(states, labels, mask, ridge_alpha: float = 0.0, radius=None, center=None):
-    """θ* = argmin_{θ∈K} Σ_i l_i(π_θ, ψ_N) (+ ridge ||W||²) for the linear policy (§3.1 (4)).
+def hindsight_linear(states, labels, mask, ridge=0.0, radius=None, center=None):
+    """θ* = argmin_{θ∈K} Σ_i l_i(π_θ, ψ_N) for the linear policy (§3.1 (4)), with the ridge
+    convention of the module docstring (``Σ_i (λ/2)||θ||² = (Nλ/2)||θ||²``, W and b).
 
-    Closed form: weighted ridge with weights 1/|S_i| (a sum of per-iteration means). With
-    ``radius``, K is the ball ``||θ − center|| ≤ radius`` over (W, b) and θ* is the exact
-    constrained minimiser (not a projection of the unconstrained one): the KKT system
-    ``(H + μI)Φ = C`` is solved by eigendecomposition of the Hessian and bisection on μ ≥ 0.
+    Unconstrained: weighted least squares (weights 1/|S_i|) on ``[√w x, √w; √(Nλ/2) I]`` by
+    ``lstsq`` (minimum norm if singular). With ``radius``, K is the ball ``||θ − center|| ≤
+    radius`` over (W, b) and θ* is the exact constrained minimiser (not a projection of the
+    unconstrained one): the KKT system ``(H + μI)Φ = C`` is solved by eigendecomposition of the
+    Hessian and bisection on μ ≥ 0.
     """
     n, t, o = states.shape
     a = labels.shape[-1]
-    weights = _hindsight_weights(mask)
+    weights = _hindsight_weights(mask).reshape(-1)
     x = _clean(states, mask).reshape(n * t, o)
     y = _clean(labels, mask).reshape(n * t, a)
-    w, b = weighted_ridge(x, y, weights.reshape(-1), ridge_alpha)
-    theta = {"W": w, "b": b}
+    penalty = 0.5 * n * jnp.asarray(ridge, jnp.float32)
+    sw = jnp.sqrt(weights)[:, None]
+    design = jnp.concatenate([sw * _augment(x), jnp.sqrt(penalty) * jnp.eye(o + 1)], 0)
+    target = jnp.concatenate([sw * y, jnp.zeros((o + 1, a), jnp.float32)], 0)
+    theta = _from_augmented(jnp.linalg.lstsq(design, target)[0])
     if radius is None:
         return theta
     center = _zeros_linear(o, a) if center is None else center
     inside = tree_norm(jax.tree.map(jnp.subtract, theta, center)) <= radius
-    constrained = _ball_constrained_linear(x, y, weights.reshape(-1), ridge_alpha, radius, center)
+    constrained = _ball_constrained_linear(x, y, weights, penalty, radius, center)
     return jax.tree.map(lambda u, c: jnp.where(inside, u, c), theta, constrained)
 
 
-def _ball_constrained_linear(x, y, weights, ridge_alpha, radius, center, iters: int = 100):
-    """Trust-region solve of ``min tr(ΘᵀHΘ) − 2tr(ΘᵀC)`` s.t. ``||Θ − Θ0|| ≤ radius``."""
+def _ball_constrained_linear(x, y, weights, penalty, radius, center, iters: int = 100):
+    """Trust-region solve of ``min tr(ΘᵀHΘ) − 2tr(ΘᵀC)`` s.t. ``||Θ − Θ0|| ≤ radius``, with
+    ``H = Xᵀ diag(w) X + penalty·I`` on ``x = [s, 1]``."""
     o = x.shape[-1]
     xa = _augment(x)
-    h = (xa * weights[:, None]).T @ xa + _ridge_penalty(o, ridge_alpha)
+    h = (xa * weights[:, None]).T @ xa + penalty * jnp.eye(o + 1, dtype=jnp.float32)
     theta0 = jnp.concatenate([center["W"].T, center["b"][None]], 0)  # [O+1, A]
     c = (xa * weights[:, None]).T @ y - h @ theta0  # gradient term for Φ = Θ − Θ0
     lam, q = jnp.linalg.eigh(h)
@@ -122,8 +145,7 @@ def _ball_constrained_linear(x, y, weights, ridge_alpha, radius, center, iters: 
     _, mu = jax.lax.fori_loop(0, iters, bisect, (jnp.zeros(()), hi0))
     phi = q @ (cq / (lam[:, None] + mu))
     phi = phi * jnp.minimum(1.0, radius / jnp.maximum(jnp.linalg.norm(phi), 1e-30))
-    theta = theta0 + phi
-    return {"W": theta[:-1].T, "b": theta[-1]}
+    return _from_augmented(theta0 + phi)
 
 
 def hindsight_mlp(apply: Apply, params_init, states, labels, mask,
@@ -170,60 +192,93 @@ def growth_exponent(curve, start_fraction: float = 0.5) -> jax.Array:
     return jnp.where(jnp.sum(use) >= 2, slope, jnp.nan)
 
 
-def projected_ogd(states, labels, mask, alpha, radius=None, center=None, params0=None,
-                  apply: Apply = linear_apply):
-    """Online projected gradient descent (§8.1 (2)): play θ_i, then
+def _project(params, radius, center):
+    """``Π_K``: identity without a ball; ``center`` defaults to 0 (same structure as params)."""
+    if radius is None:
+        return params
+    center = jax.tree.map(jnp.zeros_like, params) if center is None else center
+    return project_ball(params, center, radius)
+
+
+def ogd_step(params, states, labels, mask, i, alpha, ridge=0.0, radius=None, center=None,
+             apply: Apply = linear_apply):
+    """One projected OGD update (§8.1 (2)) on iteration ``i``'s data (1-based ``i``):
     ``θ_{i+1} = Π_K(θ_i − η_i ∇_θ l_i(π_θi, ψ_i))`` with ``η_i = 1/(α i)``.
 
-    K is the ball ``||θ − center|| ≤ radius`` (diameter D = 2·radius; none if ``radius`` is
-    None). Defaults (linear learner): center = 0, θ_1 = center. Returns θ_1..θ_N stacked.
-    """
-    if params0 is None or center is None:
-        zeros = _zeros_linear(states.shape[-1], labels.shape[-1])
-        center = zeros if center is None else center
-        params0 = center if params0 is None else params0
-    project = (lambda p: p) if radius is None else (lambda p: project_ball(p, center, radius))
-    grad = jax.grad(lambda p, s, y, m: _iteration_loss(apply, p, s, y, m))
+    ``states [T, O]``, ``labels [T, A]``, ``mask [T]``; K is the ball ``||θ − center|| ≤
+    radius`` (none if ``radius`` is None; center defaults to 0)."""
+    grads = jax.grad(lambda p: iteration_loss(apply, p, states, labels, mask, ridge))(params)
+    eta = 1.0 / (alpha * jnp.asarray(i, jnp.float32))
+    return _project(jax.tree.map(lambda p, g: p - eta * g, params, grads), radius, center)
+
+
+def projected_ogd(states, labels, mask, alpha, radius=None, center=None, params0=None,
+                  apply: Apply = linear_apply, ridge=0.0):
+    """Online projected gradient descent (§8.1 (2)): play θ_i, then :func:`ogd_step`, for
+    i = 1..N (``lax.scan``). θ_1 = Π_K(params0); defaults (linear learner): center = 0,
+    params0 = center. Returns θ_1..θ_N stacked (θ_i saw only iterations < i)."""
+    if params0 is None:
+        params0 = _zeros_linear(states.shape[-1], labels.shape[-1]) if center is None else center
 
     def step(params, inputs):
         i, s, y, m = inputs
-        eta = 1.0 / (alpha * i)
-        g = grad(params, s, y, m)
-        return project(jax.tree.map(lambda p, gi: p - eta * gi, params, g)), params
+        return ogd_step(params, s, y, m, i, alpha, ridge, radius, center, apply), params
 
     steps = jnp.arange(1, states.shape[0] + 1, dtype=jnp.float32)
-    _, thetas = jax.lax.scan(step, project(params0), (steps, states, labels, mask))
+    _, thetas = jax.lax.scan(step, _project(params0, radius, center),
+                             (steps, states, labels, mask))
     return thetas
 
 
-def theorem1_constants(states, mask, action_low, action_high, radius=None,
-                       ridge_alpha: float = 0.0) -> dict:
-    """Constants of Theorem 1 (§3.2) for the linear policy ``a = W s + b`` on stored data.
+def theorem1_constants(states, mask, action_low, action_high, radius=None, ridge=0.0,
+                       center=None) -> dict:
+    """Constants of Theorem 1 (§3.2) for the linear policy ``a = W s + b`` on stored data,
+    for the loss with ridge λ = ``ridge`` (module docstring); ``theorem1_bound(**c, f=f)``.
 
-    * α: l_i has Hessian ``2 E_{S_i}[x xᵀ] ⊗ I`` with ``x = [s, 1]`` (+ ``2 r P`` for a ridge r
-      on W), so α = 2·min_i λ_min(E_{S_i}[x xᵀ] + r P) over non-empty iterations;
+    * α: l_i has Hessian ``(2 E_{S_i}[x xᵀ] + λ I) ⊗ I`` with ``x = [s, 1]``, so
+      α = min_i (2 λ_min(E_{S_i}[x xᵀ]) + λ) ≥ λ (an empty S_i gives λ; ignored if λ = 0,
+      its loss being identically 0);
     * G: the Jacobian ``∂π/∂θ = I ⊗ xᵀ`` has operator norm ||x||, so G = max ||[s, 1]||;
     * δ = ||high − low||, the action-space diameter (pass per-dimension bounds ``[A]``);
-    * D = 2·radius, the diameter of K (inf without a ball).
+    * D = 2·radius, the diameter of K (inf without a ball);
+    * ridge_grad = λ·sup_K ||θ|| = λ(||center|| + radius) bounds the ridge's gradient λθ on K
+      (0 without a ridge, inf with a ridge but no ball).
     """
-    o = states.shape[-1]
     xa = _augment(_clean(states, mask))
     second = jax.vmap(lambda x, m: masked_mean(x[:, :, None] * x[:, None, :], m))(xa, mask)
-    lam_min = jnp.linalg.eigvalsh(second + _ridge_penalty(o, ridge_alpha))[:, 0]
+    lam_min = jnp.linalg.eigvalsh(second)[:, 0]
+    ridge = jnp.asarray(ridge, jnp.float32)
     nonempty = jnp.sum(mask, axis=1) > 0
-    alpha = 2.0 * jnp.min(jnp.where(nonempty, lam_min, jnp.inf))
+    per_row = jnp.where(nonempty, 2.0 * lam_min + ridge, jnp.where(ridge > 0, ridge, jnp.inf))
     g = jnp.max(jnp.where(mask > 0, jnp.linalg.norm(xa, axis=-1), 0.0))
     span = jnp.asarray(action_high, jnp.float32) - jnp.asarray(action_low, jnp.float32)
     delta = jnp.linalg.norm(jnp.ravel(span))
-    d = jnp.asarray(jnp.inf if radius is None else 2.0 * radius, jnp.float32)
-    return {"alpha": alpha, "G": g, "delta": delta, "D": d}
+    if radius is None:
+        d, reach = jnp.asarray(jnp.inf, jnp.float32), jnp.asarray(jnp.inf, jnp.float32)
+    else:
+        d = jnp.asarray(2.0 * radius, jnp.float32)
+        reach = radius + (0.0 if center is None else tree_norm(center))
+    ridge_grad = jnp.where(ridge > 0, ridge * reach, 0.0)
+    return {"alpha": jnp.min(per_row), "G": g, "delta": delta, "D": d, "ridge_grad": ridge_grad}
 
 
-def theorem1_bound(alpha, G, delta, D, f) -> jax.Array:
+def effective_delta(G, delta, ridge_grad=0.0) -> jax.Array:
+    """``δ' = δ + ridge_grad/(2G)``, so that ``||∇l_i|| ≤ 2Gδ + λ||θ|| ≤ 2Gδ'`` on K."""
+    return delta + ridge_grad / (2.0 * G)
+
+
+def theorem1_bound(alpha, G, delta, D, f, ridge_grad=0.0) -> jax.Array:
     """Theorem 1 (§3.3, proof §8.1 (19)) for n = 1..N:
-    ``(2G²δ²/α)(1 + log n) + 2GD Σ_{i≤n} f_i`` (the second term is 0 when all f_i = 0)."""
+    ``(2G²δ'²/α)(1 + log n) + 2GD Σ_{i≤n} f_i`` (the second term is 0 when all f_i = 0).
+
+    With a ridge, δ' = :func:`effective_delta` (δ' = δ without one): the proof uses the
+    gradient bound only in (4), ``||∇l_i|| ≤ 2Gδ'``; the ridge's gradient cancels in the
+    ψ_i-vs-ψ_N difference (7), so the supervisor term keeps G and D; (14) uses α of the
+    regularised loss. ``alpha`` must be the OGD's α (η_i = 1/(α i)) and at most the true one.
+    """
     f = jnp.asarray(f, jnp.float32)
     n = jnp.arange(1, f.shape[0] + 1, dtype=jnp.float32)
     cum_f = jnp.cumsum(f)
     supervisor = jnp.where(cum_f > 0, 2.0 * G * D * cum_f, 0.0)
-    return 2.0 * G**2 * delta**2 / alpha * (1.0 + jnp.log(n)) + supervisor
+    d_eff = effective_delta(G, delta, ridge_grad)
+    return 2.0 * G**2 * d_eff**2 / alpha * (1.0 + jnp.log(n)) + supervisor

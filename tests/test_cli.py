@@ -49,7 +49,6 @@ def test_resume_without_run_or_checkpoint(tmp_path, capsys):
     assert "holds no run" in capsys.readouterr().err
 
 
-@pytest.mark.slow
 def test_train_resume_equivalence_and_outputs(tmp_path, capsys):
     full, part = str(tmp_path / "full"), str(tmp_path / "part")
     args = SMALL + ["--iterations", "4", "--checkpoint-every", "2", "--seed", "3"]

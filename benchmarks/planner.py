@@ -1,0 +1,321 @@
+"""Benchmark the TS-inf CEM planner: seconds per plan and per relabelled state, achieved GFLOP/s
+of the ensemble forward passes next to a plain jitted matmul of the same shapes, what
+bfloat16 does to the chosen actions, and the effect of fitjax's XLA CPU flags.
+
+    python benchmarks/planner.py                     # reacher; smoke, cpu, pets, paper
+    python benchmarks/planner.py --presets smoke,cpu --precisions float32
+    python benchmarks/planner.py --quick --out-dir /tmp/b   # tiny harness check
+
+FLOPs per plan = 2 x population x particles x horizon x (CEM iterations actually run) x MACs
+of one member forward pass (sum of in x out over the layers). The matmul reference runs the
+same chain of ``[E, population*particles/E, in] @ [E, in, out]`` products (``horizon x
+iterations`` times, in a ``lax.scan``) with the planner's precision settings. ``pets`` and
+``paper`` run a reduced number of CEM iterations (``--heavy-iterations``) and the per-plan
+times are also given scaled to the preset's iterations (labelled). Every configuration runs in
+a subprocess, with fitjax's XLA flags and (for ``--flags-presets``) with
+``FITJAX_NO_XLA_FLAGS=1``.
+
+Writes ``planner.csv`` and ``planner.md`` under ``--out-dir`` (default ``benchmarks/results``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+import tempfile
+import time
+
+import _common as C  # noqa: I001  (first: records XLA_FLAGS before fitjax changes them)
+
+import fitjax
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from fitjax import envs
+from fitjax.buffer import buffer_add
+from fitjax.dynamics import DynamicsModel
+from fitjax.presets import PRESETS, get_preset
+from fitjax.rollout import batched_episodes, uniform_random_policy
+from fitjax.supervisor import make_supervisor
+
+SCRIPT = os.path.abspath(__file__)
+PRECISIONS = ("float32", "bfloat16")
+HEAVY = ("pets", "paper")
+
+
+# ----------------------------------------------------------------------------- child
+
+
+def layer_sizes(ens_cfg, input_size, obs_size):
+    return (input_size, *ens_cfg.hidden_sizes, 2 * obs_size)
+
+
+def matmul_chain(precision, steps):
+    """Jitted ``steps`` x (chain of ``[E,M,i] @ [E,i,o]`` products), each step fed by the last."""
+    bf16 = precision == "bfloat16"
+    prec = None if bf16 else jax.lax.Precision.HIGHEST
+
+    def run(x, ws):
+        def body(x, _):
+            h = x
+            for w in ws:
+                a, b = (h.astype(jnp.bfloat16), w.astype(jnp.bfloat16)) if bf16 else (h, w)
+                h = jnp.einsum("emi,eio->emo", a, b, precision=prec, preferred_element_type=jnp.float32)
+            return x + 1e-6 * h[..., :1], None
+
+        return jax.lax.scan(body, x, None, length=steps)[0]
+
+    return jax.jit(run)
+
+
+def child_main(a):
+    env = envs.make(a["task"])
+    preset = get_preset(a["preset"], a["task"])
+    heavy = a["preset"] in HEAVY
+    iters_cfg = preset.planner.cem.iterations
+    planner_cfg = preset.planner
+    if heavy and a["heavy_iterations"]:
+        planner_cfg = dataclasses.replace(
+            planner_cfg, cem=dataclasses.replace(planner_cfg.cem, iterations=a["heavy_iterations"]))
+    reps = 1 if heavy else a["reps"]
+    data = {k: jnp.asarray(v) for k, v in np.load(a["data"]).items()}
+    states = data["obs"][: a["relabel_states"]]
+    n = int(states.shape[0])
+
+    # One model, trained once in float32; each precision plans with the same parameters.
+    sup32 = make_supervisor(env, preset.ensemble, planner_cfg)
+    buf = buffer_add(sup32.empty_transitions(data["obs"].shape[0]), data)
+    ens_state, _ = sup32.ensemble.train(sup32.ensemble.init(jax.random.PRNGKey(0)), buf,
+                                        jax.random.PRNGKey(1))
+    sizes = layer_sizes(preset.ensemble, sup32.ensemble.input_size, env.observation_size)
+    macs = sum(i * o for i, o in zip(sizes[:-1], sizes[1:]))
+    pop, particles, horizon = planner_cfg.cem.population, planner_cfg.num_particles, planner_cfg.horizon
+    members = preset.ensemble.num_members
+    rows, actions = [], {}
+    k_plan, k_rel = jax.random.split(jax.random.PRNGKey(a["seed"]))
+    action_range = float(np.mean(env.action_high - env.action_low))
+
+    for precision in a["precisions"]:
+        ens_cfg = dataclasses.replace(preset.ensemble, precision=precision)
+        sup = make_supervisor(env, ens_cfg, planner_cfg)
+        model = sup.ensemble.dynamics_model(ens_state)
+        init_mean = sup.planner.initial_mean
+        r = {"precision": precision}
+        c_plan, r["plan_compile_s"] = C.timed_compile(sup.planner.plan, model, states[0], k_plan, init_mean)
+        t = C.time_calls(lambda: c_plan(model, states[0], k_plan, init_mean), reps=reps,
+                         budget_s=a["budget"], warmup=None)
+        r["plan_s"], r["plan_reps"] = t["median"], t["n"]
+        its = int(t["last"][1].iterations)
+        r["cem_iterations_run"] = its
+        c_rel, r["relabel_compile_s"] = C.timed_compile(sup.planner.relabel, model, states, k_rel)
+        t = C.time_calls(lambda: c_rel(model, states, k_rel), reps=reps, budget_s=a["budget"], warmup=None)
+        r["relabel_s"], r["relabel_reps"] = t["median"], t["n"]
+        r["relabel_per_state_s"] = t["median"] / n
+        actions[precision] = np.asarray(t["last"])
+        if heavy or not a["count_relabel_iterations"]:
+            rel_its = float(its)  # pets/paper: 1-2 iterations never stop early; quick: as the plan
+        else:  # iterations the relabelled states actually ran (untimed vmap of plan, same keys)
+            keys = jax.random.split(k_rel, n)
+            infos = jax.jit(jax.vmap(lambda s, k: sup.planner.plan(model, s, k, init_mean)[1]))(states, keys)
+            rel_its = float(np.mean(np.asarray(infos.iterations)))
+        r["relabel_cem_iterations_mean"] = rel_its
+        flop_plan = 2.0 * pop * particles * horizon * its * macs
+        r["plan_gflops"] = flop_plan / r["plan_s"] / 1e9
+        r["relabel_gflops"] = 2.0 * pop * particles * horizon * rel_its * macs * n / r["relabel_s"] / 1e9
+        # matmul reference, same shapes/steps/precision as one plan
+        xk, *wk = jax.random.split(jax.random.PRNGKey(5), len(sizes))
+        x0 = jax.random.normal(xk, (members, pop * particles // members, sizes[0]), jnp.float32)
+        ws = tuple(jax.random.normal(k, (members, i, o), jnp.float32) / np.sqrt(i)
+                   for k, i, o in zip(wk, sizes[:-1], sizes[1:]))
+        mm = matmul_chain(precision, horizon * its)
+        c_mm, _ = C.timed_compile(mm, x0, ws)
+        t = C.time_calls(lambda: c_mm(x0, ws), reps=max(reps, 3), budget_s=a["budget"], warmup=1)
+        r["matmul_s"] = t["median"]
+        r["matmul_gflops"] = flop_plan / t["median"] / 1e9
+        r["plan_over_matmul"] = r["plan_gflops"] / r["matmul_gflops"]
+        if not heavy and a["breakdown"]:
+            # What the time goes to: the same plan with the mean model (no TS sampling noise)
+            # and with a free model (no network at all: CEM sampling, costs, top-k only).
+            for name, m in (("mean_model", sup.ensemble.dynamics_model(ens_state, deterministic=True)),
+                            ("no_model", DynamicsModel(predict=_free_predict, params=()))):
+                c, _ = C.timed_compile(sup.planner.plan, m, states[0], k_plan, init_mean)
+                t = C.time_calls(lambda c=c, m=m: c(m, states[0], k_plan, init_mean), reps=reps,
+                                 budget_s=a["budget"], warmup=None)
+                r[f"plan_{name}_s"] = t["median"]
+        scale = iters_cfg / its if heavy and its != iters_cfg else 1.0
+        r["scaled"] = scale != 1.0
+        r["plan_s_scaled"] = r["plan_s"] * scale
+        r["relabel_per_state_s_scaled"] = r["relabel_per_state_s"] * scale
+        r.update(macs_per_forward=macs, population=pop, particles=particles, horizon=horizon,
+                 members=members, hidden=str(preset.ensemble.hidden_sizes), relabel_states=n,
+                 relabel_chunk=planner_cfg.relabel_chunk, cem_iterations_config=iters_cfg,
+                 flop_per_plan=flop_plan)
+        rows.append(r)
+        print({k: r[k] for k in ("precision", "plan_s", "relabel_per_state_s", "plan_gflops",
+                                 "matmul_gflops", "plan_over_matmul")}, flush=True)
+    if "float32" in actions:
+        for r in rows:
+            diff = np.abs(actions[r["precision"]] - actions["float32"])
+            r["mean_abs_da_vs_f32_rel"] = float(np.mean(diff) / action_range)
+            r["max_abs_da_vs_f32_rel"] = float(np.max(diff) / action_range)
+    C.emit_json({"rows": rows, "peak_rss_mb": C.peak_rss_mb(), "machine_info": C.machine_info()})
+
+
+def _free_predict(params, obs, act, key):
+    del params, act, key
+    return obs * 0.999
+
+
+# ----------------------------------------------------------------------------- parent
+
+
+def random_episode(task, horizon, path, seed):
+    """One uniform-random episode through MJX, saved for the children (no MJX in them)."""
+    env = envs.make(task, **({"horizon": horizon} if horizon else {}))
+    policy = uniform_random_policy(env)
+    traj = jax.jit(lambda k: batched_episodes(env, policy, None, k, 1))(jax.random.PRNGKey(seed))
+    np.savez(path, obs=np.asarray(traj.obs[0]), action=np.asarray(traj.actions[0]),
+             next_obs=np.asarray(traj.next_obs[0]))
+
+
+COLUMNS = [
+    "task", "preset", "precision", "xla_flags_variant", "hidden", "members", "population", "particles",
+    "horizon", "cem_iterations_config", "cem_iterations_run", "scaled", "plan_s", "plan_s_scaled",
+    "relabel_states", "relabel_chunk", "relabel_s", "relabel_per_state_s", "relabel_per_state_s_scaled",
+    "relabel_cem_iterations_mean", "macs_per_forward", "flop_per_plan", "plan_gflops", "relabel_gflops",
+    "matmul_s", "matmul_gflops", "plan_over_matmul", "plan_mean_model_s", "plan_no_model_s",
+    "mean_abs_da_vs_f32_rel", "max_abs_da_vs_f32_rel", "plan_compile_s", "relabel_compile_s",
+    "plan_reps", "relabel_reps", "peak_rss_mb",
+]
+MACHINE_COLUMNS = ["machine", "backend", "jax", "jaxlib", "mujoco", "mujoco_mjx", "fitjax", "python",
+                   "xla_flags", "load_avg_1m", "date"]
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true",
+                        help="tiny harness check: cartpole, smoke preset, 4 states, 1 rep, no breakdown")
+    parser.add_argument("--task", default="reacher")
+    parser.add_argument("--presets", default=",".join(PRESETS[::-1]), help="comma list (smoke,cpu,pets,paper)")
+    parser.add_argument("--precisions", default=",".join(PRECISIONS))
+    parser.add_argument("--flags-presets", default="smoke,cpu",
+                        help="presets also run with FITJAX_NO_XLA_FLAGS=1 ('' to skip)")
+    parser.add_argument("--heavy-iterations", type=int, default=1,
+                        help="CEM iterations actually run for pets/paper (0: the preset's own); "
+                             "per-plan times are then also reported scaled")
+    parser.add_argument("--relabel-states", type=int, default=16, help="states per relabel call (heavy: 4)")
+    parser.add_argument("--reps", type=int, default=5)
+    parser.add_argument("--budget", type=float, default=20.0, help="seconds per measurement before stopping")
+    parser.add_argument("--no-breakdown", action="store_true", help="skip the mean-model / no-model plans")
+    parser.add_argument("--horizon", type=int, default=0, help="env horizon of the random episode")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out-dir", default=C.RESULTS)
+    parser.add_argument("--child", help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.child:
+        return child_main(json.loads(args.child))
+    if args.quick:
+        args.task, args.presets, args.flags_presets = "cartpole", "smoke", "smoke"
+        args.relabel_states, args.reps, args.horizon, args.budget = 4, 1, 10, 5.0
+        args.no_breakdown = True
+    envs.env_class(args.task)
+    presets = args.presets.split(",")
+    precisions = args.precisions.split(",")
+    flags_presets = [p for p in args.flags_presets.split(",") if p]
+    for p in presets:
+        if p not in PRESETS:
+            raise SystemExit(f"unknown preset {p!r}; known: {PRESETS}")
+    for p in precisions:
+        if p not in PRECISIONS:
+            raise SystemExit(f"unknown precision {p!r}; known: {PRECISIONS}")
+    os.makedirs(args.out_dir, exist_ok=True)
+    fitjax.enable_compilation_cache()  # only the parent's MJX rollout, not the measured compiles
+    t_start = time.perf_counter()
+    rows = []
+    with tempfile.TemporaryDirectory() as work:
+        data = os.path.join(work, "episode.npz")
+        random_episode(args.task, args.horizon, data, args.seed)
+        for preset in presets:
+            variants = [("fitjax flags", True)] + ([("no flags", False)] if preset in flags_presets else [])
+            for variant, flags in variants:
+                spec = {"task": args.task, "preset": preset, "precisions": precisions, "data": data,
+                        "relabel_states": 4 if preset in HEAVY else args.relabel_states,
+                        "reps": args.reps, "budget": args.budget, "seed": args.seed,
+                        "heavy_iterations": args.heavy_iterations, "breakdown": not args.no_breakdown,
+                        "count_relabel_iterations": not args.quick}
+                print(f"[{preset}, {variant}]", flush=True)
+                out = C.run_child([SCRIPT, "--child", json.dumps(spec)], env=C.child_env(fitjax_flags=flags))
+                mi = out["machine_info"]
+                for r in out["rows"]:
+                    r.update(task=args.task, preset=preset, xla_flags_variant=variant,
+                             peak_rss_mb=out["peak_rss_mb"], **{k: mi[k] for k in MACHINE_COLUMNS})
+                    rows.append(r)
+    C.write_csv(os.path.join(args.out_dir, "planner.csv"), rows, COLUMNS + MACHINE_COLUMNS)
+
+    main_rows = [r for r in rows if r["xla_flags_variant"] == "fitjax flags"]
+    lines = [
+        f"# Planner benchmark ({args.task})",
+        "",
+        C.describe_machine(),
+        "",
+        "PE ensemble trained once (float32) on one uniform-random episode; every precision plans with "
+        "the same parameters, states and keys. Plan = one `planner.plan` from the first state; relabel = "
+        f"one `planner.relabel` of {args.relabel_states} states (pets/paper: 4). Median of up to "
+        f"{args.reps} warm calls (pets/paper: 1). GFLOP/s counts only the ensemble matmuls (2 x pop x "
+        "particles x horizon x CEM iterations run x sum(in x out)); the matmul reference is a jitted "
+        "`lax.scan` of the same `[E, pop*P/E, in] @ [E, in, out]` chain, same precision settings "
+        "(float32: Precision.HIGHEST; bfloat16: bf16 inputs, float32 accumulation), in the same process.",
+        f"*Scaled*: pets/paper ran {args.heavy_iterations} CEM iteration(s) instead of the preset's; the "
+        "'scaled' columns multiply by (preset iterations / iterations run). Shared machine: noisy, single run.",
+        f"Whole run: {(time.perf_counter() - t_start) / 60:.1f} min.",
+        "",
+        "## Seconds per plan / relabelled state, GFLOP/s",
+        "",
+    ]
+    lines += C.md_table(main_rows, [
+        ("preset", "preset"), ("precision", "precision"), ("hidden", "net"), ("cem_iterations_run", "CEM its run"),
+        ("plan_s", "plan s"), ("plan_s_scaled", "plan s (scaled)"), ("relabel_per_state_s", "relabel s/state"),
+        ("relabel_per_state_s_scaled", "relabel s/state (scaled)"), ("plan_gflops", "plan GFLOP/s"),
+        ("relabel_gflops", "relabel GFLOP/s"), ("matmul_gflops", "matmul GFLOP/s"),
+        ("plan_over_matmul", "plan / matmul"), ("peak_rss_mb", "peak RSS MiB"),
+    ])
+    lines += ["", "## Where a plan's time goes (float32 model vs mean model vs no model)", ""]
+    lines += C.md_table([r for r in main_rows if r.get("plan_no_model_s")], [
+        ("preset", "preset"), ("precision", "precision"), ("plan_s", "TS-inf plan s"),
+        ("plan_mean_model_s", "mean model (no sampling noise) s"), ("plan_no_model_s", "no network s"),
+    ])
+    lines += ["", "## bfloat16 vs float32: chosen actions (same states, keys, parameters)", ""]
+    lines += C.md_table([r for r in main_rows if r["precision"] != "float32"], [
+        ("preset", "preset"), ("precision", "precision"), ("relabel_states", "states"),
+        ("mean_abs_da_vs_f32_rel", "mean |Δa| / action range"), ("max_abs_da_vs_f32_rel", "max |Δa| / range"),
+    ])
+    lines += ["", "MPC returns per precision: see `rollout_vs_relabel.md` (same keys).", "",
+              "## XLA flags: fitjax's flags vs `FITJAX_NO_XLA_FLAGS=1` (subprocesses)", ""]
+    flag_rows = []
+    for r in main_rows:
+        other = [o for o in rows if o["xla_flags_variant"] == "no flags" and o["preset"] == r["preset"]
+                 and o["precision"] == r["precision"]]
+        if other:
+            o = other[0]
+            flag_rows.append({"preset": r["preset"], "precision": r["precision"], "plan_on": r["plan_s"],
+                              "plan_off": o["plan_s"], "rel_on": r["relabel_per_state_s"],
+                              "rel_off": o["relabel_per_state_s"], "mm_on": r["matmul_gflops"],
+                              "mm_off": o["matmul_gflops"], "speedup": o["plan_s"] / r["plan_s"],
+                              "faster": "fitjax flags" if r["plan_s"] < o["plan_s"] else "no flags"})
+    lines += C.md_table(flag_rows, [
+        ("preset", "preset"), ("precision", "precision"), ("plan_on", "plan s (flags)"),
+        ("plan_off", "plan s (no flags)"), ("rel_on", "relabel s/state (flags)"),
+        ("rel_off", "relabel s/state (no flags)"), ("mm_on", "matmul GFLOP/s (flags)"),
+        ("mm_off", "matmul GFLOP/s (no flags)"), ("speedup", "no-flags time / flags time"),
+        ("faster", "faster"),
+    ])
+    C.write_markdown(os.path.join(args.out_dir, "planner.md"), lines)
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,147 @@
+"""Relabelling and multi-seed FIT sharded over a device mesh (``jax.sharding`` + ``shard_map``).
+
+The same code runs on one device and on N (CPU host devices, GPUs, or every device of a
+multi-host job after ``jax.distributed.initialize()``):
+
+* :func:`sharded_relabel` labels a batch of states with the planner, the states axis split
+  over the mesh. Each state ``i`` is planned with ``jax.random.split(key, n)[i]``, the key
+  :meth:`fitjax.planner.Planner.relabel` gives it, so the actions equal the unsharded
+  relabel's (bit for bit when the per-chunk batch matches; see ``chunk``).
+* :func:`sharded_seeds` initialises one FIT (or PETS) state per key and runs iterations,
+  ``vmap`` over seeds with the seed axis split over the mesh.
+
+Both pad the sharded axis to a multiple of the device count with copies of the last row and
+drop the padding from the result. Every device runs its shard independently (``shard_map``:
+no collectives), the model parameters are replicated.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
+
+__all__ = ["make_mesh", "pad_to_multiple", "sharded_relabel", "sharded_seeds"]
+
+
+def make_mesh(axis_name: str = "states", devices: Sequence[Any] | None = None) -> Mesh:
+    """A 1-D mesh over ``devices`` (default: all devices of all processes) named ``axis_name``."""
+    devices = list(jax.devices() if devices is None else devices)
+    return Mesh(np.asarray(devices, dtype=object), (axis_name,))
+
+
+def _axis(mesh: Mesh) -> tuple[str, int]:
+    if len(mesh.axis_names) != 1:
+        raise ValueError(f"want a 1-D mesh, got axes {mesh.axis_names} of shape {dict(mesh.shape)}")
+    name = mesh.axis_names[0]
+    return name, int(mesh.shape[name])
+
+
+def pad_to_multiple(x: jax.Array, multiple: int) -> jax.Array:
+    """Pad ``x[N, ...]`` with copies of its last row to a multiple of ``multiple`` rows."""
+    n = x.shape[0]
+    if n < 1:
+        raise ValueError("cannot pad an empty array")
+    pad = -n % multiple
+    if not pad:
+        return x
+    return jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)], axis=0)
+
+
+def _relabel_with_keys(planner, model, states, keys, chunk: int):
+    """``planner.relabel``'s computation with explicit per-state keys (chunked vmap in lax.map)."""
+    n = states.shape[0]
+    chunk = max(1, min(chunk, n))
+    num_chunks = -(-n // chunk)
+
+    def first_action(obs, k):
+        return planner.plan(model, obs, k, planner.initial_mean)[0][0]
+
+    xs = (pad_to_multiple(states, chunk).reshape(num_chunks, chunk, *states.shape[1:]),
+          pad_to_multiple(keys, chunk).reshape(num_chunks, chunk, *keys.shape[1:]))
+    actions = jax.lax.map(lambda c: jax.vmap(first_action)(*c), xs)
+    return actions.reshape(num_chunks * chunk, -1)[:n]
+
+
+def sharded_relabel(planner, model, states, key, mesh: Mesh | None = None, chunk: int = 4):
+    """First planned actions ``[N, A]`` for ``states[N, O]``, the states split over ``mesh``.
+
+    ``planner`` comes from :func:`fitjax.planner.make_planner`, ``model`` is a
+    ``DynamicsModel`` (replicated on every device). ``mesh`` is a 1-D mesh (default: all
+    devices, axis ``"states"``). ``chunk``: states per vmapped chunk on each device; pass the
+    planner's ``PlannerConfig.relabel_chunk`` to reproduce the unsharded relabel exactly
+    (default 4, the PlannerConfig default). Returns a host-addressable array when the mesh is
+    local; on a multi-host mesh the result is a global array sharded like the states.
+    """
+    mesh = make_mesh("states") if mesh is None else mesh
+    name, num_devices = _axis(mesh)
+    states = jnp.asarray(states, jnp.float32)
+    n = states.shape[0]
+    keys = jax.random.split(key, n)  # the keys planner.relabel gives each state
+    padded = pad_to_multiple(states, num_devices)
+    padded_keys = pad_to_multiple(keys, num_devices)
+    local_chunk = min(chunk, padded.shape[0] // num_devices)
+    fn = _sharded_relabel_fn(planner, mesh, name, local_chunk)
+    spec = NamedSharding(mesh, P(name))
+    padded = jax.device_put(padded, spec)
+    padded_keys = jax.device_put(padded_keys, spec)
+    return fn(model, padded, padded_keys)[:n]
+
+
+_RELABEL_CACHE: dict = {}
+
+
+def _sharded_relabel_fn(planner, mesh, name, chunk):
+    """Jitted shard_map relabel, cached so repeated calls do not retrace."""
+    cache_key = (id(planner.plan), mesh, name, chunk)
+    fn = _RELABEL_CACHE.get(cache_key)
+    if fn is None:
+        def local(model, states, keys):
+            return _relabel_with_keys(planner, model, states, keys, chunk)
+
+        mapped = jax.shard_map(local, mesh=mesh, in_specs=(P(), P(name), P(name)),
+                               out_specs=P(name), check_vma=False)
+        fn = jax.jit(mapped, out_shardings=NamedSharding(mesh, P(name)))
+        _RELABEL_CACHE[cache_key] = (fn, planner)  # keep planner alive so id() stays unique
+    else:
+        fn = fn[0]
+    return fn
+
+
+def sharded_seeds(init: Callable, step: Callable, keys, mesh: Mesh | None = None,
+                  num_steps: int = 1):
+    """Run several seeds of a pure ``init(key) -> state`` / ``step(state) -> (state, metrics)``
+    pair (``fitjax.fit.make_fit`` or ``fitjax.pets.make_pets``), the seed axis split over
+    ``mesh`` (default: all devices, axis ``"seeds"``).
+
+    Returns ``(states, metrics)``: the states after ``num_steps`` iterations with a leading
+    seed axis ``[S, ...]`` and the metrics stacked ``[num_steps, S, ...]``. Equal to
+    ``jax.vmap`` over the seeds on one device (each device vmaps its own seeds).
+    """
+    mesh = make_mesh("seeds") if mesh is None else mesh
+    name, num_devices = _axis(mesh)
+    if num_steps < 0:
+        raise ValueError(f"num_steps must be >= 0, got {num_steps}")
+    keys = jnp.asarray(keys)
+    s = keys.shape[0]
+    padded = jax.device_put(pad_to_multiple(keys, num_devices), NamedSharding(mesh, P(name)))
+
+    def local(local_keys):
+        states = jax.vmap(init)(local_keys)
+
+        def body(st, _):
+            return jax.vmap(step)(st)
+
+        states, metrics = jax.lax.scan(body, states, None, length=num_steps)
+        return states, metrics
+
+    out_specs = (P(name), P(None, name))
+    mapped = jax.shard_map(local, mesh=mesh, in_specs=(P(name),), out_specs=out_specs,
+                           check_vma=False)
+    states, metrics = jax.jit(mapped)(padded)
+    return (jax.tree.map(lambda x: x[:s], states),
+            jax.tree.map(lambda x: x[:, :s], metrics))

@@ -1,0 +1,82 @@
+"""Harness checks of the benchmark scripts (``--quick``): they run, and write CSV/markdown with the
+expected columns and finite positive numbers. No timing assertions."""
+
+import csv
+import math
+import os
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+BENCH = os.path.join(ROOT, "benchmarks")
+
+
+def _run(script, out_dir, *extra, timeout=600):
+    env = dict(os.environ)
+    # Share the tests' persistent compilation cache (conftest.py) so reruns are quick.
+    env.setdefault("FITJAX_CACHE_DIR", os.path.join(ROOT, ".jax_cache"))
+    proc = subprocess.run([sys.executable, os.path.join(BENCH, script), "--quick", "--out-dir", str(out_dir),
+                           *extra], env=env, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-5000:]
+    return proc
+
+
+def _rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _positive(rows, columns):
+    for r in rows:
+        for c in columns:
+            v = float(r[c])
+            assert math.isfinite(v) and v > 0, (c, r[c])
+
+
+@pytest.mark.slow  # ~95 s on 2 shared cores with a warm-ish cache; over 2 min cold
+def test_rollout_vs_relabel_quick(tmp_path):
+    _run("rollout_vs_relabel.py", tmp_path)
+    rows = _rows(tmp_path / "rollout_vs_relabel.csv")
+    assert len(rows) == 1
+    r = rows[0]
+    assert (r["task"], r["preset"], r["precision"]) == ("cartpole", "smoke", "float32")
+    assert r["machine"] and r["jax"] and r["mujoco_mjx"]
+    _positive(rows, [
+        "learner_rollout_s", "mpc_episode_s", "relabel_s", "plan_s", "fit_step_s", "pets_step_s",
+        "relabel_per_state_s", "pets_over_learner_rollout", "pets_iter_over_fit_iter",
+        "relabel_over_plan_per_state", "learner_rollout_compile_s", "mpc_episode_compile_s",
+        "relabel_compile_s", "plan_compile_s", "fit_step_compile_s", "pets_step_compile_s", "peak_rss_mb",
+    ])
+    assert int(r["relabel_states"]) == int(r["horizon"]) == 10
+    study = _rows(tmp_path / "rollout_vs_relabel_scaling.csv")
+    assert {s["study"] for s in study} == {"states", "chunk", "devices"}
+    _positive(study, ["relabel_s", "per_state_ms", "states", "chunk", "peak_rss_mb"])
+    devices = [s for s in study if s["study"] == "devices"]
+    assert {int(s["devices"]) for s in devices} == {1, 2}
+    for s in devices:
+        assert float(s["max_abs_diff_vs_unsharded"]) < 1e-5
+    md = (tmp_path / "rollout_vs_relabel.md").read_text()
+    for heading in ("## Steady state", "## Compile", "## Relabel scaling", "## Sharded relabel"):
+        assert heading in md
+    assert "PETS / learner rollout" in md
+    assert (tmp_path / "rollout_vs_relabel.png").stat().st_size > 1000
+
+
+def test_planner_quick(tmp_path):  # ~40 s on 2 shared cores
+    _run("planner.py", tmp_path)
+    rows = _rows(tmp_path / "planner.csv")
+    assert {(r["precision"], r["xla_flags_variant"]) for r in rows} == {
+        ("float32", "fitjax flags"), ("bfloat16", "fitjax flags"),
+        ("float32", "no flags"), ("bfloat16", "no flags")}
+    _positive(rows, ["plan_s", "plan_s_scaled", "relabel_s", "relabel_per_state_s", "plan_gflops",
+                     "relabel_gflops", "matmul_s", "matmul_gflops", "plan_over_matmul",
+                     "macs_per_forward", "flop_per_plan", "cem_iterations_run", "peak_rss_mb"])
+    for r in rows:
+        da = float(r["mean_abs_da_vs_f32_rel"])
+        assert math.isfinite(da) and da >= 0
+        assert r["machine"] and r["jax"]
+    md = (tmp_path / "planner.md").read_text()
+    for heading in ("## Seconds per plan", "## bfloat16 vs float32", "## XLA flags"):
+        assert heading in md

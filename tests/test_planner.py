@@ -10,37 +10,10 @@ from flax import struct
 
 from fitjax.cem import CEMConfig
 from fitjax.planner import PlannerConfig, make_planner, perfect_model
+from toy_env import PointMass
 
 TINY = PlannerConfig(horizon=5, num_particles=4, relabel_chunk=3,
                      cem=CEMConfig(population=32, elites=4, iterations=3))
-
-
-@struct.dataclass
-class ToyState:
-    obs: jax.Array
-    reward: jax.Array
-
-
-class PointMass:
-    """x' = x + 0.1 a in 2-D, a in [-1, 1]^2; cost = ||x'||^2 + 0.01 ||a||^2."""
-
-    action_low = np.full((2,), -1.0, np.float32)
-    action_high = np.full((2,), 1.0, np.float32)
-    action_size = 2
-    observation_size = 2
-    horizon = 12
-
-    def cost(self, obs, action, next_obs):
-        del obs
-        return jnp.sum(next_obs**2) + 0.01 * jnp.sum(action**2)
-
-    def reset(self, key):
-        obs = jax.random.uniform(key, (2,), jnp.float32, 0.5, 1.0)
-        return ToyState(obs=obs, reward=jnp.zeros((), jnp.float32))
-
-    def step(self, state, action):
-        nxt = state.obs + 0.1 * action
-        return ToyState(obs=nxt, reward=-self.cost(state.obs, action, nxt))
 
 
 @struct.dataclass

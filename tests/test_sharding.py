@@ -17,32 +17,10 @@ CHILD = textwrap.dedent(
     from fitjax.cem import CEMConfig
     from fitjax.planner import PlannerConfig, make_planner
     from fitjax.sharding import make_mesh, sharded_relabel, sharded_seeds
+    from toy_env import PointMass
 
     assert jax.device_count() == 2, jax.devices()
     assert "--xla_cpu_use_fusion_emitters=false" in __import__("os").environ["XLA_FLAGS"]
-
-    @struct.dataclass
-    class ToyState:
-        obs: jax.Array
-        reward: jax.Array
-
-    class PointMass:
-        action_low = np.full((2,), -1.0, np.float32)
-        action_high = np.full((2,), 1.0, np.float32)
-        action_size = 2
-        observation_size = 2
-        horizon = 6
-
-        def cost(self, obs, action, next_obs):
-            return jnp.sum(next_obs**2) + 0.01 * jnp.sum(action**2)
-
-        def reset(self, key):
-            return ToyState(obs=jax.random.uniform(key, (2,), jnp.float32, 0.5, 1.0),
-                            reward=jnp.zeros((), jnp.float32))
-
-        def step(self, state, action):
-            nxt = state.obs + 0.1 * action
-            return ToyState(obs=nxt, reward=-self.cost(state.obs, action, nxt))
 
     @struct.dataclass
     class Model:
@@ -56,7 +34,7 @@ CHILD = textwrap.dedent(
     model = Model(params={"a": jnp.float32(0.98), "b": jnp.float32(0.1),
                           "noise": jnp.float32(0.01)}, predict=predict)
     chunk = 2
-    planner = make_planner(PointMass(), PlannerConfig(
+    planner = make_planner(PointMass(horizon=6), PlannerConfig(
         horizon=4, num_particles=4, relabel_chunk=chunk,
         cem=CEMConfig(population=16, elites=4, iterations=3)))
     key = jax.random.PRNGKey(3)
@@ -105,6 +83,7 @@ def test_sharded_relabel_and_seeds_on_two_host_devices():
     flags = env.get("XLA_FLAGS", "").split()
     flags = [f for f in flags if not f.startswith("--xla_force_host_platform_device_count")]
     env["XLA_FLAGS"] = " ".join(flags + ["--xla_force_host_platform_device_count=2"])
+    env["PYTHONPATH"] = os.pathsep.join([os.path.dirname(__file__), env.get("PYTHONPATH", "")])
     proc = subprocess.run([sys.executable, "-c", CHILD], env=env, capture_output=True, text=True,
                           timeout=300)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]

@@ -234,3 +234,10 @@ def write_markdown(path: str, lines: Sequence[str]) -> None:
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     with open(path, "w") as f:
         f.write("\n".join(lines) + "\n")
+
+
+def check_choices(values: Sequence[str], known: Sequence[str], what: str) -> None:
+    """Exit with a clear message if any of ``values`` is not in ``known``."""
+    for v in values:
+        if v not in known:
+            raise SystemExit(f"unknown {what} {v!r}; known: {tuple(known)}")

@@ -78,6 +78,8 @@ def child_main(a):
     heavy = a["preset"] in HEAVY
     iters_cfg = preset.planner.cem.iterations
     planner_cfg = preset.planner
+    if a.get("shared_noise") is not None:
+        planner_cfg = dataclasses.replace(planner_cfg, shared_noise=a["shared_noise"])
     if heavy and a["heavy_iterations"]:
         planner_cfg = dataclasses.replace(
             planner_cfg, cem=dataclasses.replace(planner_cfg.cem, iterations=a["heavy_iterations"]))
@@ -104,7 +106,7 @@ def child_main(a):
         sup = make_supervisor(env, ens_cfg, planner_cfg)
         model = sup.ensemble.dynamics_model(ens_state)
         init_mean = sup.planner.initial_mean
-        r = {"precision": precision}
+        r = {"precision": precision, "noise": "shared" if planner_cfg.shared_noise else "fresh"}
         c_plan, r["plan_compile_s"] = C.timed_compile(sup.planner.plan, model, states[0], k_plan, init_mean)
         t = C.time_calls(lambda: c_plan(model, states[0], k_plan, init_mean), reps=reps,
                          budget_s=a["budget"], warmup=None)
@@ -183,7 +185,7 @@ def random_episode(task, horizon, path, seed):
 
 
 COLUMNS = [
-    "task", "preset", "precision", "xla_flags_variant", "hidden", "members", "population", "particles",
+    "task", "preset", "precision", "noise", "xla_flags_variant", "hidden", "members", "population", "particles",
     "horizon", "cem_iterations_config", "cem_iterations_run", "scaled", "plan_s", "plan_s_scaled",
     "relabel_states", "relabel_chunk", "relabel_s", "relabel_per_state_s", "relabel_per_state_s_scaled",
     "relabel_cem_iterations_mean", "macs_per_forward", "flop_per_plan", "plan_gflops", "relabel_gflops",
@@ -204,6 +206,8 @@ def main(argv=None):
     parser.add_argument("--precisions", default=",".join(PRECISIONS))
     parser.add_argument("--flags-presets", default="smoke,cpu",
                         help="presets also run with FITJAX_NO_XLA_FLAGS=1 ('' to skip)")
+    parser.add_argument("--noise-presets", default="cpu,pets,paper",
+                        help="presets also run with the other TS-inf noise setting (shared <-> fresh)")
     parser.add_argument("--heavy-iterations", type=int, default=1,
                         help="CEM iterations actually run for pets/paper (0: the preset's own); "
                              "per-plan times are then also reported scaled")
@@ -219,19 +223,16 @@ def main(argv=None):
     if args.child:
         return child_main(json.loads(args.child))
     if args.quick:
-        args.task, args.presets, args.flags_presets = "cartpole", "smoke", "smoke"
+        args.task, args.presets, args.flags_presets, args.noise_presets = "cartpole", "smoke", "smoke", "smoke"
         args.relabel_states, args.reps, args.horizon, args.budget = 4, 1, 10, 5.0
         args.no_breakdown = True
     envs.env_class(args.task)
     presets = args.presets.split(",")
     precisions = args.precisions.split(",")
     flags_presets = [p for p in args.flags_presets.split(",") if p]
-    for p in presets:
-        if p not in PRESETS:
-            raise SystemExit(f"unknown preset {p!r}; known: {PRESETS}")
-    for p in precisions:
-        if p not in PRECISIONS:
-            raise SystemExit(f"unknown precision {p!r}; known: {PRECISIONS}")
+    noise_presets = [p for p in args.noise_presets.split(",") if p]
+    C.check_choices(presets, PRESETS, "preset")
+    C.check_choices(precisions, PRECISIONS, "precision")
     os.makedirs(args.out_dir, exist_ok=True)
     fitjax.enable_compilation_cache()  # only the parent's MJX rollout, not the measured compiles
     t_start = time.perf_counter()
@@ -240,14 +241,18 @@ def main(argv=None):
         data = os.path.join(work, "episode.npz")
         random_episode(args.task, args.horizon, data, args.seed)
         for preset in presets:
-            variants = [("fitjax flags", True)] + ([("no flags", False)] if preset in flags_presets else [])
-            for variant, flags in variants:
+            own_noise = get_preset(preset, args.task).planner.shared_noise
+            variants = [("fitjax flags", True, None)]
+            variants += [("no flags", False, None)] if preset in flags_presets else []
+            variants += [("fitjax flags", True, not own_noise)] if preset in noise_presets else []
+            for variant, flags, shared_noise in variants:
                 spec = {"task": args.task, "preset": preset, "precisions": precisions, "data": data,
                         "relabel_states": 4 if preset in HEAVY else args.relabel_states,
                         "reps": args.reps, "budget": args.budget, "seed": args.seed,
                         "heavy_iterations": args.heavy_iterations, "breakdown": not args.no_breakdown,
-                        "count_relabel_iterations": not args.quick}
-                print(f"[{preset}, {variant}]", flush=True)
+                        "count_relabel_iterations": not args.quick, "shared_noise": shared_noise}
+                print(f"[{preset}, {variant}, noise {'own' if shared_noise is None else shared_noise}]",
+                      flush=True)
                 out = C.run_child([SCRIPT, "--child", json.dumps(spec)], env=C.child_env(fitjax_flags=flags))
                 mi = out["machine_info"]
                 for r in out["rows"]:
@@ -263,7 +268,9 @@ def main(argv=None):
         C.describe_machine(),
         "",
         "PE ensemble trained once (float32) on one uniform-random episode; every precision plans with "
-        "the same parameters, states and keys. Plan = one `planner.plan` from the first state; relabel = "
+        "the same parameters, states and keys. TS-inf noise: *fresh* = PETS (new noise per candidate), "
+        "*shared* = common random numbers across a CEM iteration's candidates (`PlannerConfig.shared_noise`). "
+        "Plan = one `planner.plan` from the first state; relabel = "
         f"one `planner.relabel` of {args.relabel_states} states (pets/paper: 4). Median of up to "
         f"{args.reps} warm calls (pets/paper: 1). GFLOP/s counts only the ensemble matmuls (2 x pop x "
         "particles x horizon x CEM iterations run x sum(in x out)); the matmul reference is a jitted "
@@ -277,7 +284,8 @@ def main(argv=None):
         "",
     ]
     lines += C.md_table(main_rows, [
-        ("preset", "preset"), ("precision", "precision"), ("hidden", "net"), ("cem_iterations_run", "CEM its run"),
+        ("preset", "preset"), ("precision", "precision"), ("noise", "TS-inf noise"), ("hidden", "net"),
+        ("cem_iterations_run", "CEM its run"),
         ("plan_s", "plan s"), ("plan_s_scaled", "plan s (scaled)"), ("relabel_per_state_s", "relabel s/state"),
         ("relabel_per_state_s_scaled", "relabel s/state (scaled)"), ("plan_gflops", "plan GFLOP/s"),
         ("relabel_gflops", "relabel GFLOP/s"), ("matmul_gflops", "matmul GFLOP/s"),
@@ -285,12 +293,12 @@ def main(argv=None):
     ])
     lines += ["", "## Where a plan's time goes (float32 model vs mean model vs no model)", ""]
     lines += C.md_table([r for r in main_rows if r.get("plan_no_model_s")], [
-        ("preset", "preset"), ("precision", "precision"), ("plan_s", "TS-inf plan s"),
+        ("preset", "preset"), ("precision", "precision"), ("noise", "TS-inf noise"), ("plan_s", "TS-inf plan s"),
         ("plan_mean_model_s", "mean model (no sampling noise) s"), ("plan_no_model_s", "no network s"),
     ])
     lines += ["", "## bfloat16 vs float32: chosen actions (same states, keys, parameters)", ""]
     lines += C.md_table([r for r in main_rows if r["precision"] != "float32"], [
-        ("preset", "preset"), ("precision", "precision"), ("relabel_states", "states"),
+        ("preset", "preset"), ("precision", "precision"), ("noise", "TS-inf noise"), ("relabel_states", "states"),
         ("mean_abs_da_vs_f32_rel", "mean |Δa| / action range"), ("max_abs_da_vs_f32_rel", "max |Δa| / range"),
     ])
     lines += ["", "MPC returns per precision: see `rollout_vs_relabel.md` (same keys).", "",
@@ -298,7 +306,7 @@ def main(argv=None):
     flag_rows = []
     for r in main_rows:
         other = [o for o in rows if o["xla_flags_variant"] == "no flags" and o["preset"] == r["preset"]
-                 and o["precision"] == r["precision"]]
+                 and o["precision"] == r["precision"] and o["noise"] == r["noise"]]
         if other:
             o = other[0]
             flag_rows.append({"preset": r["preset"], "precision": r["precision"], "plan_on": r["plan_s"],

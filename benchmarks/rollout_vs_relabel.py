@@ -331,12 +331,8 @@ def main(argv=None):
     precisions = args.precisions.split(",")
     for t in tasks + [args.scaling_task]:
         envs.env_class(t)
-    for p in presets + [args.scaling_preset]:
-        if p not in PRESETS:
-            raise SystemExit(f"unknown preset {p!r}; known: {PRESETS}")
-    for p in precisions:
-        if p not in PRECISIONS:
-            raise SystemExit(f"unknown precision {p!r}; known: {PRECISIONS}")
+    C.check_choices(presets + [args.scaling_preset], PRESETS, "preset")
+    C.check_choices(precisions, PRECISIONS, "precision")
     os.makedirs(args.out_dir, exist_ok=True)
     info = C.machine_info()
     base = {"horizon": args.horizon, "reps": args.reps, "budget": args.budget, "seed": args.seed,

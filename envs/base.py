@@ -126,6 +126,13 @@ class MjxEnv:
         """Control step in seconds (timestep x frame skip)."""
         return float(self.mj_model.opt.timestep) * self.config.frame_skip
 
+    def body_id(self, name: str) -> int:
+        """Index of the MJCF body ``name`` (clear error if the model has none)."""
+        i = mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_BODY, name)
+        if i < 0:
+            raise ValueError(f"{self.name}: the model has no body named {name!r}")
+        return i
+
     @property
     def model_input_size(self) -> int:
         obs = jnp.zeros((self.observation_size,), jnp.float32)
@@ -210,6 +217,10 @@ class MjxEnv:
 
     def cost(self, obs: jax.Array, action: jax.Array, next_obs: jax.Array) -> jax.Array:
         """The planner's per-step cost from observations only (no ``mjx.Data``)."""
+        raise NotImplementedError
+
+    def goal_distance(self, obs: jax.Array) -> jax.Array:
+        """How far ``obs[..., O]`` is from solving the task, in metres (0 = solved)."""
         raise NotImplementedError
 
     def _check_transition(self, obs, action, next_obs) -> None:

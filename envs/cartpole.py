@@ -6,7 +6,6 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
-import mujoco
 from mujoco import mjx
 
 from .base import EnvConfig, MjxEnv
@@ -35,7 +34,7 @@ class Cartpole(MjxEnv):
 
     def __init__(self, config: CartpoleConfig | None = None):
         super().__init__(config)
-        self._pole_id = mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_BODY, "pole")
+        self._pole_id = self.body_id("pole")
 
     # ------------------------------------------------------------------ public helpers
     @staticmethod
@@ -43,6 +42,10 @@ class Cartpole(MjxEnv):
         """Pole tip (x, z) = (x - 0.6 sin theta, -0.6 cos theta)."""
         x, theta = obs[..., 0], obs[..., 1]
         return jnp.stack([x - POLE_LENGTH * jnp.sin(theta), -POLE_LENGTH * jnp.cos(theta)], -1)
+
+    def goal_distance(self, obs: jax.Array) -> jax.Array:
+        """||pole tip - upright tip||."""
+        return jnp.linalg.norm(self.tip_position(obs) - jnp.asarray(UPRIGHT_TIP, obs.dtype), axis=-1)
 
     def cost(self, obs: jax.Array, action: jax.Array, next_obs: jax.Array) -> jax.Array:
         """Minus the reward of the transition, from ``next_obs``."""

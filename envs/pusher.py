@@ -10,7 +10,6 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
-import mujoco
 from mujoco import mjx
 
 from .base import EnvConfig, MjxEnv
@@ -44,10 +43,9 @@ class Pusher(MjxEnv):
 
     def __init__(self, config: PusherConfig | None = None):
         super().__init__(config)
-        body = lambda n: mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_BODY, n)  # noqa: E731
-        self._tips_id = body("tips_arm")
-        self._object_id = body("object")
-        self._goal_id = body("goal")
+        self._tips_id = self.body_id("tips_arm")
+        self._object_id = self.body_id("object")
+        self._goal_id = self.body_id("goal")
         self.goal = jnp.asarray(GOAL_POSITION, jnp.float32)
 
     # ------------------------------------------------------------------ public helpers
@@ -60,6 +58,10 @@ class Pusher(MjxEnv):
     def tip_from_angles(self, angles: jax.Array) -> jax.Array:
         """Closed-form tip position for arm angles ``[..., 7]`` (matches the observed tip)."""
         return arm_point(angles, self.shoulder_pos, TIP_OFFSET)
+
+    def goal_distance(self, obs: jax.Array) -> jax.Array:
+        """||object - goal|| in the table plane (x, y)."""
+        return jnp.linalg.norm((self.object_position(obs) - self.goal)[..., :2], axis=-1)
 
     def cost(self, obs: jax.Array, action: jax.Array, next_obs: jax.Array) -> jax.Array:
         """The reward's weights on the *predicted next* state (the original planner's cost)."""

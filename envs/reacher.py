@@ -6,7 +6,6 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
-import mujoco
 from mujoco import mjx
 
 from .base import EnvConfig, MjxEnv
@@ -83,9 +82,8 @@ class Reacher(MjxEnv):
 
     def __init__(self, config: ReacherConfig | None = None):
         super().__init__(config)
-        body = lambda n: mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_BODY, n)  # noqa: E731
-        self._tip_ids = jnp.asarray([body("l_finger_tip"), body("r_finger_tip")])
-        self._target_id = body("target")
+        self._tip_ids = jnp.asarray([self.body_id("l_finger_tip"), self.body_id("r_finger_tip")])
+        self._target_id = self.body_id("target")
         self._qpos0 = jnp.asarray(self.mj_model.qpos0, jnp.float32)
 
     # ------------------------------------------------------------------ public helpers
@@ -95,6 +93,10 @@ class Reacher(MjxEnv):
 
     def goal_position(self, obs: jax.Array) -> jax.Array:
         return obs[..., 7:10]
+
+    def goal_distance(self, obs: jax.Array) -> jax.Array:
+        """||end effector - goal||."""
+        return jnp.linalg.norm(self.ee_position(obs) - self.goal_position(obs), axis=-1)
 
     def cost(self, obs: jax.Array, action: jax.Array, next_obs: jax.Array) -> jax.Array:
         """||ee(next_obs) - goal||^2 + 0.01 ||a||^2 (exactly minus the reward)."""

@@ -70,6 +70,7 @@ def test_planner_quick(tmp_path):  # ~40 s on 2 shared cores
     assert {(r["precision"], r["xla_flags_variant"]) for r in rows} == {
         ("float32", "fitjax flags"), ("bfloat16", "fitjax flags"),
         ("float32", "no flags"), ("bfloat16", "no flags")}
+    assert {r["noise"] for r in rows} == {"fresh", "shared"}  # smoke's own + the other setting
     _positive(rows, ["plan_s", "plan_s_scaled", "relabel_s", "relabel_per_state_s", "plan_gflops",
                      "relabel_gflops", "matmul_s", "matmul_gflops", "plan_over_matmul",
                      "macs_per_forward", "flop_per_plan", "cem_iterations_run", "peak_rss_mb"])

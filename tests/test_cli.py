@@ -72,6 +72,23 @@ def test_train_resume_equivalence_and_outputs(tmp_path, capsys):
     with open(os.path.join(full, "versions.json")) as f:
         assert "jax" in json.load(f)
 
+    # evaluating the finished run on fresh episodes
+    from fitjax import evaluate
+
+    result = evaluate.evaluate_run(full, episodes=3, supervisor_episodes=1, success_radius=0.5)
+    assert result["iteration"] == 4
+    for who in ("learner", "supervisor"):
+        r = result[who]
+        assert np.isfinite(r["return_mean"]) and 0 <= r["final_distance_mean"] <= r["final_distance_max"]
+        assert 0.0 <= r["success_rate"] <= 1.0
+    assert result["learner"]["episodes"] == 3 and result["supervisor"]["episodes"] == 1
+    with open(os.path.join(full, "evaluation.json")) as f:
+        assert json.load(f)["learner"] == result["learner"]
+    assert "learner: return" in evaluate.format_result(result)
+    capsys.readouterr()
+    assert evaluate.main([str(tmp_path / "none")]) == 2
+    assert "not a run folder" in capsys.readouterr().err
+
     # a corrupt checkpoint gives a clear error, not a traceback
     ckpt = os.path.join(part, "checkpoints")
     for root, _, files in os.walk(ckpt):
@@ -82,6 +99,9 @@ def test_train_resume_equivalence_and_outputs(tmp_path, capsys):
     assert cli.main(args + ["--out", part, "--resume"]) == 2
     err = capsys.readouterr().err
     assert "cannot be restored" in err or "no checkpoint" in err
+    assert evaluate.main([part, "--episodes", "2"]) == 2
+    err = capsys.readouterr().err
+    assert ("cannot be restored" in err or "no checkpoint" in err) and "Traceback" not in err
 
 
 def test_nan_stops_with_message_and_keeps_results(tmp_path, capsys, monkeypatch):
@@ -108,3 +128,24 @@ def test_nan_stops_with_message_and_keeps_results(tmp_path, capsys, monkeypatch)
 
     assert checkpoint.latest_step(os.path.join(out, "checkpoints")) == 1
     assert len(runs.read_metrics(out)) == 2
+
+
+def test_summarize_returns():
+    rows = [{"iteration": 1, "learner_return": -150.0, "supervisor_return": None},
+            {"iteration": 2, "learner_return": -90.0, "supervisor_return": -60.0},
+            {"iteration": 3, "learner_return": -100.0, "supervisor_return": float("nan")}]
+    assert runs.summarize_returns(rows, "learner_return", last=2) == (
+        "learner_return: iteration 1 -150.0 -> mean of the last 2 evaluated -95.0 "
+        "(best -90.0 at iteration 2)")
+    assert runs.summarize_returns(rows, "supervisor_return").startswith("supervisor_return: iteration 2 -60.0")
+    assert runs.summarize_returns(rows, "pets_return") is None
+
+
+def test_plot_axis_ignores_rare_blowups():
+    from fitjax.plotting import robust_lower_limit
+
+    returns = [-150.0, -120.0, -4000.0] + [-60.0 + 5 * np.sin(i) for i in range(30)]
+    floor = robust_lower_limit(returns)
+    assert floor is not None and -4000.0 < floor < -150.0
+    assert robust_lower_limit([-60.0 + i for i in range(30)]) is None  # nothing far out
+    assert robust_lower_limit([-1.0, -4000.0]) is None  # too few points to judge

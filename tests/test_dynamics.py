@@ -266,6 +266,26 @@ def test_holdout_validation_mse():
     assert "val_mse" not in make_ensemble(SMALL, 1, 1).train(state, buf, jax.random.key(1))[1]
 
 
+def test_min_steps_trains_more_on_small_data():
+    cfg = dataclasses.replace(SMALL, epochs=2, min_steps=300)
+    ens = make_ensemble(cfg, 1, 1)
+    plain = make_ensemble(dataclasses.replace(cfg, min_steps=0), 1, 1)
+    small = make_buffer(make_data(100, seed=3), capacity=8000)  # 4 minibatches per epoch
+    state0 = ens.init(jax.random.key(0))
+    state, m = ens.train(state0, small, jax.random.key(1))
+    _, m_plain = plain.train(state0, small, jax.random.key(1))
+    assert int(m["num_steps"]) == 4 * 75 and int(m_plain["num_steps"]) == 4 * 2
+    assert m["epoch_losses"].shape == (2,) and np.all(np.isfinite(m["epoch_losses"]))
+    assert float(m["train_mse"]) < 0.5 * float(m_plain["train_mse"])
+    # Once the data is large, the epoch count rules (same compiled function: no retrace).
+    big = make_buffer(make_data(6400, seed=4), capacity=8000)  # 200 minibatches per epoch
+    _, m_big = ens.train(state, big, jax.random.key(2))
+    assert int(m_big["num_steps"]) == 2 * 200
+    assert ens.train._cache_size() == 1
+    with pytest.raises(ValueError, match="min_steps"):
+        EnsembleConfig(min_steps=-1)
+
+
 def test_nan_in_data_is_reported(fitted):
     ens, buf, state, metrics = fitted
     assert not bool(metrics["nan"]) and int(metrics["nonfinite_rows"]) == 0

@@ -370,6 +370,20 @@ def test_cartpole_model_input(envs_by_name):
     np.testing.assert_allclose(env.tip_position(obs[0]), [0.3 - 0.6 * np.sin(2.0), -0.6 * np.cos(2.0)], atol=1e-7)
 
 
+def test_goal_distance(envs_by_name):
+    reacher = envs_by_name["reacher"]
+    obs = jnp.zeros((2, 17)).at[0, 7:10].set(jnp.asarray([0.1, 0.2, -0.1])).at[1, 7:10].set(
+        jnp.asarray([0.98928, -0.188, 0.0]))
+    want = np.linalg.norm(np.array([0.98928, -0.188, 0.0]) - np.array([0.1, 0.2, -0.1]))
+    np.testing.assert_allclose(reacher.goal_distance(obs), [want, 0.0], atol=1e-5)
+    cartpole = envs_by_name["cartpole"]
+    np.testing.assert_allclose(cartpole.goal_distance(jnp.asarray([[0.0, np.pi, 0, 0], [0, 0, 0, 0.0]])),
+                               [0.0, 1.2], atol=1e-6)  # upright; hanging: 2 x pole length
+    pusher = envs_by_name["pusher"]
+    obs = jnp.zeros((pusher.observation_size,)).at[17:20].set(pusher.goal + jnp.asarray([0.3, 0.4, 0.2]))
+    np.testing.assert_allclose(pusher.goal_distance(obs), 0.5, atol=1e-6)  # in the table plane
+
+
 # ---------------------------------------------------------------------------- rewards
 def test_reacher_reward_at_hand_set_states(jitted):
     j = jitted["reacher"]

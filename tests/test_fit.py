@@ -107,8 +107,8 @@ def test_supervisor_evaluation_and_beta_mixing(short_env):
     s = jax.jit(init)(jax.random.PRNGKey(4))
     s, m1 = step_jit(s)
     s, m2 = step_jit(s)
-    assert np.isfinite(float(m1["supervisor_return"]))  # iteration 0 is evaluated
-    assert np.isnan(float(m2["supervisor_return"]))  # iteration 1 is not
+    assert np.isnan(float(m1["supervisor_return"]))  # iteration 1 is not evaluated
+    assert np.isfinite(float(m2["supervisor_return"]))  # iteration 2 is
 
 
 def test_pets_iteration(short_env):

@@ -135,6 +135,9 @@ def test_mlp_refit_without_retrace_and_empty_buffer(reinitialize):
     jfit = jax.jit(fit)
     buf = buffer_init(48, {"obs": jnp.zeros(3), "label": jnp.zeros(2)})
     state = learner.init(jax.random.PRNGKey(0))
+    # The untrained policy acts at the centre of the action range.
+    obs = jax.random.normal(jax.random.PRNGKey(9), (5, 3)) * 10
+    np.testing.assert_allclose(learner.act(state.params, obs, None), np.tile((low + high) / 2, (5, 1)))
     state, metrics = jfit(state, buf, jax.random.PRNGKey(1))  # no data: nothing moves
     assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree.leaves(state.params))
     rng = np.random.default_rng(3)

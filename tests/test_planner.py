@@ -64,6 +64,32 @@ def test_relabel_equals_plan_state_by_state(toy, n):
     assert not np.allclose(labels, planner.relabel(model, states, jax.random.key(11)))
 
 
+def test_shared_noise_scores_candidates_on_common_noise():
+    env = PointMass()
+    model = linear_model(noise=0.5)
+    obs = jnp.asarray([0.3, -0.2])
+    same = jnp.broadcast_to(jnp.full((TINY.horizon, 2), 0.1), (6, TINY.horizon, 2))
+    fresh = make_planner(env, TINY).score(model, obs, same, jax.random.key(0))
+    common = make_planner(env, dataclasses.replace(TINY, shared_noise=True)).score(
+        model, obs, same, jax.random.key(0))
+    assert fresh.shape == common.shape == (6,)
+    assert float(jnp.std(fresh)) > 1e-3  # independent noise per candidate (PETS)
+    np.testing.assert_allclose(common, common[0], rtol=1e-6)  # one draw for all candidates
+    # A candidate's cost is still a TS-inf estimate: averaged over keys, both agree.
+    keys = jax.random.split(jax.random.key(1), 400)
+    means = [jnp.mean(jax.vmap(lambda k: make_planner(env, cfg).score(model, obs, same[:1], k))(keys))
+             for cfg in (TINY, dataclasses.replace(TINY, shared_noise=True))]
+    np.testing.assert_allclose(means[0], means[1], rtol=0.15)
+
+
+def test_relabel_equals_plan_with_shared_noise():
+    planner = make_planner(PointMass(), dataclasses.replace(TINY, shared_noise=True))
+    states = jax.random.normal(jax.random.key(3), (5, 2))
+    key = jax.random.key(12)
+    np.testing.assert_allclose(planner.relabel(linear_model(), states, key),
+                               _plan_each(planner, linear_model(), states, key), atol=1e-5)
+
+
 def test_relabel_does_not_retrace(toy):
     _, planner = toy
     states = jax.random.normal(jax.random.key(0), (5, 2))

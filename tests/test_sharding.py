@@ -43,7 +43,7 @@ CHILD = textwrap.dedent(
     for n in (1, 6, 7):  # 7: padded to 8 on 2 devices
         states = jax.random.uniform(jax.random.PRNGKey(n), (n, 2), jnp.float32, -1.0, 1.0)
         ref = np.asarray(planner.relabel(model, states, key))
-        one = np.asarray(sharded_relabel(planner, model, states, key, mesh=mesh1, chunk=chunk))
+        one = np.asarray(sharded_relabel(planner, model, states, key, mesh=mesh1))  # chunk: config's
         two = sharded_relabel(planner, model, states, key, mesh=mesh2, chunk=chunk)
         assert two.shape == (n, 2), two.shape
         np.testing.assert_allclose(one, ref, rtol=0, atol=1e-6)

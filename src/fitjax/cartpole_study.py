@@ -210,12 +210,7 @@ def _plot(results: dict, config: StudyConfig, out: str) -> tuple[str, str]:
     ax.set_ylabel(r"Regret$_N$")
     ax.set_title(f"Cartpole, iLQR supervisor, $f_i = {config.bias_scale:g}/\\sqrt{{i}}$ "
                  f"(exponent {float(results['exponent']):.2f})")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    path_a = os.path.join(out, "fig3a_regret.png")
-    fig.savefig(path_a, dpi=120)
-    plt.close(fig)
+    path_a = _finish_log_plot(fig, ax, os.path.join(out, "fig3a_regret.png"))
 
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     for s, values in sorted(results["late"].items()):
@@ -225,13 +220,17 @@ def _plot(results: dict, config: StudyConfig, out: str) -> tuple[str, str]:
     ax.set_xlabel("iteration i")
     ax.set_ylabel(r"$E_{S_i}\,\|\pi(s) - \psi_i(s)\|^2$")
     ax.set_title("Learners initialised at later iterations (OGD, $\\eta$ from own start)")
+    path_b = _finish_log_plot(fig, ax, os.path.join(out, "fig3b_late_learners.png"))
+    return path_a, path_b
+
+
+def _finish_log_plot(fig, ax, path: str) -> str:
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    path_b = os.path.join(out, "fig3b_late_learners.png")
-    fig.savefig(path_b, dpi=120)
+    fig.savefig(path, dpi=120)
     plt.close(fig)
-    return path_a, path_b
+    return path
 
 
 def _jsonable(x):

@@ -37,7 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
     p.add_argument("--checkpoint-every", type=int, default=5, help="save a checkpoint every k iterations")
     p.add_argument("--eval-every", type=int, default=1,
-                   help="roll out the MPC supervisor every k iterations (0: never; FIT only)")
+                   help="roll out the MPC supervisor after iterations k, 2k, ... and the last "
+                        "(0: never; FIT only)")
     p.add_argument("--rollouts", type=int, default=1, help="learner rollouts per iteration, in parallel")
     p.add_argument("--beta", type=float, default=0.0,
                    help="DAgger beta: probability of executing the supervisor's action while collecting")
@@ -205,6 +206,10 @@ def train(args) -> int:
         print("final: " + ", ".join(f"{k} {last[k]:.2f}" for k in
                                     ("learner_return", "supervisor_return", "pets_return")
                                     if last.get(k) is not None))
+        for key in ("learner_return", "supervisor_return", "pets_return"):
+            line = runs.summarize_returns(rows, key)
+            if line:
+                print(line)
     if not args.no_plot:
         from fitjax.plotting import plot_returns
 

@@ -68,6 +68,9 @@ class EnsembleConfig:
     learning_rate: float = 7.5e-4
     epochs: int = 5
     batch_size: int = 32
+    # At least this many minibatch steps per training call (more epochs while the dataset is
+    # small). 0 = PETS's fixed epoch count; see the cpu preset for why it helps early on.
+    min_steps: int = 0
     holdout_fraction: float = 0.0
     # "float32": exact float32 matmuls (Precision.HIGHEST, so GPUs do not silently use TF32);
     # "bfloat16": bf16 matmul inputs with float32 accumulation. Params stay float32 either way.
@@ -93,6 +96,8 @@ class EnsembleConfig:
             raise ValueError(f"weight_decays must be >= 0, got {self.weight_decays}")
         if self.epochs < 0:
             raise ValueError(f"epochs must be >= 0, got {self.epochs}")
+        if self.min_steps < 0:
+            raise ValueError(f"min_steps must be >= 0, got {self.min_steps}")
         if self.batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
         if not 0.0 <= self.holdout_fraction < 1.0:
@@ -270,7 +275,8 @@ def make_ensemble(
         return jnp.mean(jnp.sum(se, axis=(1,)) / count)  # mean over members and dims
 
     def train(state: EnsembleState, buffer: Buffer, key: jax.Array):
-        """Refit standardisation and train ``epochs`` epochs on all valid buffer rows."""
+        """Refit standardisation and train on all valid buffer rows: ``epochs`` epochs, or more
+        while the data is small so that at least ``min_steps`` minibatch steps are taken."""
         obs = buffer.data["obs"]
         cap = obs.shape[0]
         n = jnp.clip(buffer.size, 0, cap).astype(jnp.int32)
@@ -303,6 +309,11 @@ def make_ensemble(
         cap_pad = -(-cap // bs) * bs
         num_batches = (n_train + bs - 1) // bs
         col_valid = jnp.broadcast_to(jnp.arange(cap) < n_train, (num_e, cap))
+        num_epochs = jnp.maximum(
+            config.epochs, -(-config.min_steps // jnp.maximum(num_batches, 1))
+        ).astype(jnp.int32)
+        # The reported losses are those of the last ``epochs`` epochs.
+        first_logged = num_epochs - config.epochs
 
         def epoch(e, carry):
             net, opt_state, losses = carry
@@ -323,11 +334,12 @@ def make_ensemble(
                 0, num_batches, step, (net, opt_state, jnp.zeros((), jnp.float32))
             )
             mean_loss = total / jnp.maximum(num_batches, 1).astype(jnp.float32)
-            return net, opt_state, losses.at[e].set(mean_loss)
+            slot = jnp.where(e >= first_logged, e - first_logged, config.epochs)
+            return net, opt_state, losses.at[slot].set(mean_loss, mode="drop")
 
         net, opt_state, losses = jax.lax.fori_loop(
             0,
-            config.epochs,
+            num_epochs if config.min_steps else config.epochs,
             epoch,
             (state.params, state.opt_state, jnp.zeros((config.epochs,), jnp.float32)),
         )
@@ -346,7 +358,7 @@ def make_ensemble(
             "nonfinite_rows": jnp.sum(bad_rows.astype(jnp.int32)),
             "num_rows": n,
             "num_train": n_train,
-            "num_steps": num_batches * config.epochs,
+            "num_steps": num_batches * num_epochs,
             "max_logvar_mean": jnp.mean(net["max_logvar"]),
             "min_logvar_mean": jnp.mean(net["min_logvar"]),
         }

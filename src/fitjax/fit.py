@@ -7,6 +7,13 @@ fixed-capacity DAgger aggregate; refit the learner on the aggregate; add the lea
 optionally roll out psi_{i+1} as an MPC controller to measure the supervisor's return.
 
 ``step`` is pure and jittable, and vmaps over seeds: ``jax.jit(jax.vmap(step))(states)``.
+
+Cost note: the supervisor evaluation (every ``eval_supervisor_every`` iterations) and DAgger
+beta mixing use ``lax.cond``. Under ``vmap`` (over seeds, and over the parallel rollouts for
+beta mixing) a batched predicate turns ``cond`` into ``select``, so both branches run: vmapped
+seeds pay for an MPC evaluation every iteration, and beta > 0 plans at every collection step.
+The results are the same; for cheap vmapped runs set ``eval_supervisor_every=0`` and evaluate
+``sup.planner.mpc_episode`` separately.
 """
 
 from __future__ import annotations
@@ -123,7 +130,7 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
         if config.eval_supervisor_every:
             new_model = sup.ensemble.dynamics_model(ensemble_state)
             supervisor_return = jax.lax.cond(
-                i % config.eval_supervisor_every == 0,
+                ((i + 1) % config.eval_supervisor_every == 0) | (i + 1 == config.iterations),
                 lambda: sup.planner.mpc_episode(new_model, eval_key).returns.mean(),
                 lambda: jnp.full((), jnp.nan, jnp.float32),
             )

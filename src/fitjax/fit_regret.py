@@ -114,21 +114,11 @@ def plot_regret(result: dict, path: str, title: str) -> str:
 
 def analyse_run(run_dir: str, states_per_iteration: int | None = None, seed: int = 0) -> dict:
     """Restore ``run_dir``'s last checkpoint, compute the regret, write JSON + PNG."""
-    from fitjax import checkpoint, runs
-    from fitjax.cli import make_algorithm
-    from fitjax.config import config_from_dict
+    from fitjax import runs
 
-    path = os.path.join(run_dir, runs.CONFIG_FILE)
-    if not os.path.exists(path):
-        raise FileNotFoundError(f"{run_dir!r} is not a run folder (missing {runs.CONFIG_FILE})")
-    with open(path) as f:
-        saved = json.load(f)
-    cfg = config_from_dict(saved["config"])
+    cfg, env, state, _ = runs.restore_run(run_dir)
     if cfg.algo != "fit":
         raise ValueError(f"regret is defined for FIT runs; {run_dir!r} is a {cfg.algo} run")
-    env, init, _ = make_algorithm(cfg)
-    like = jax.eval_shape(init, jax.random.PRNGKey(0))
-    state, _ = checkpoint.restore(os.path.join(os.path.abspath(run_dir), runs.CHECKPOINT_DIR), like)
     result = compute_regret(cfg, env, state, jax.random.PRNGKey(seed), states_per_iteration)
     with open(os.path.join(run_dir, "regret.json"), "w") as f:
         json.dump(result, f)

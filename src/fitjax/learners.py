@@ -176,9 +176,14 @@ def _make_mlp(config: LearnerConfig, obs_size: int, action_size: int, centre, ha
     init_w = jax.nn.initializers.lecun_normal()
 
     def init_net(key):
+        # The output layer starts at zero, so the initial policy acts at the centre of the
+        # action range (zero torque), like the linear learner's zero init; a random output
+        # layer times the half range saturated Reacher's actions (return about -4200).
         keys = jax.random.split(key, len(sizes) - 1)
-        return [{"w": init_w(k, (m, n), jnp.float32), "b": jnp.zeros((n,), jnp.float32)}
-                for k, m, n in zip(keys, sizes[:-1], sizes[1:])]
+        layers = [{"w": init_w(k, (m, n), jnp.float32), "b": jnp.zeros((n,), jnp.float32)}
+                  for k, m, n in zip(keys, sizes[:-1], sizes[1:])]
+        layers[-1]["w"] = jnp.zeros_like(layers[-1]["w"])
+        return layers
 
     def apply(params, obs):
         # Normaliser statistics are data, not trainable: no gradient flows into them.

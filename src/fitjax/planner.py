@@ -38,6 +38,12 @@ class PlannerConfig:
     # A state's population x particles batch already fills the CPU; big vmaps overflow the
     # caches (and wait for the slowest CEM early stop). 4 keeps a little batching for GPUs.
     relabel_chunk: int = 4
+    # Common random numbers: every candidate of a CEM iteration sees the same TS-inf sampling
+    # noise (PETS draws fresh noise per candidate). Each candidate's cost is still a TS-inf
+    # estimate, but candidates are ranked on their actions rather than on their noise, and
+    # the noise is drawn once per CEM iteration instead of once per candidate (on CPU the
+    # per-candidate draw was ~38% of a cpu-preset plan).
+    shared_noise: bool = False
 
     def __post_init__(self):
         for name in ("horizon", "num_particles", "relabel_chunk"):
@@ -56,6 +62,9 @@ class Planner(NamedTuple):
     relabel: Callable[..., jax.Array]
     # (model, key) -> Trajectory of one env.horizon-step MPC episode in the real env
     mpc_episode: Callable[..., Trajectory]
+    # (model, obs[O], samples[N, H, A], key) -> TS-inf costs[N] (what CEM minimises)
+    score: Callable[..., jax.Array]
+    config: PlannerConfig
     # [H, A] PETS's initial solution: the action bounds' midpoint tiled over the horizon
     initial_mean: jax.Array
 
@@ -92,13 +101,16 @@ def make_planner(env, config: PlannerConfig = PlannerConfig()) -> Planner:
         (_, total), _ = jax.lax.scan(step, init, (actions, jax.random.split(key, horizon)))
         return jnp.mean(total)
 
-    def plan(model, obs, key, init_mean):
+    def score(model, obs, samples, key):
+        """TS-inf costs ``[N]`` of candidate sequences ``samples[N, H, A]`` from ``obs``."""
         obs = jnp.asarray(obs, jnp.float32)
+        if config.shared_noise:
+            return jax.vmap(lambda seq: sequence_cost(model, obs, seq, key))(samples)
+        keys = jax.random.split(key, samples.shape[0])
+        return jax.vmap(lambda seq, k: sequence_cost(model, obs, seq, k))(samples, keys)
 
-        def costs(samples, cost_key):
-            keys = jax.random.split(cost_key, samples.shape[0])
-            return jax.vmap(lambda seq, k: sequence_cost(model, obs, seq, k))(samples, keys)
-
+    def plan(model, obs, key, init_mean):
+        costs = lambda samples, cost_key: score(model, obs, samples, cost_key)
         return cem_minimize(costs, init_mean, initial_var, low, high, key, config.cem)
 
     def relabel(model, states, key):
@@ -135,7 +147,8 @@ def make_planner(env, config: PlannerConfig = PlannerConfig()) -> Planner:
                           returns=jnp.sum(rewards))
 
     return Planner(plan=jax.jit(plan), relabel=jax.jit(relabel),
-                   mpc_episode=jax.jit(mpc_episode), initial_mean=initial_mean)
+                   mpc_episode=jax.jit(mpc_episode), score=jax.jit(score),
+                   initial_mean=initial_mean, config=config)
 
 
 def perfect_model(env) -> Any:

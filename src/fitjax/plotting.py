@@ -13,8 +13,24 @@ CURVES = (("learner_return", "learner", "-"), ("supervisor_return", "supervisor"
           ("pets_return", "PETS", ":"))
 
 
+def robust_lower_limit(values, spread: float = 6.0) -> float | None:
+    """A y-axis floor that keeps rare blow-ups (e.g. one saturated-torque episode at -4000
+    among returns near -60) from flattening every curve; None when nothing is that far out."""
+    import numpy as np
+
+    v = np.asarray([x for x in values if np.isfinite(x)], np.float64)
+    if v.size < 5:
+        return None
+    q25, q50, q75 = np.percentile(v, [25, 50, 75])
+    # Far out both relative to the spread and to the typical magnitude (a flat curve near -60
+    # keeps its -150 start on the axis).
+    floor = min(q25 - spread * (q75 - q25), q50 - 0.5 * spread * max(abs(q50), 1.0))
+    return float(floor) if v.min() < floor else None
+
+
 def plot_returns(run_dirs: list[str], out_path: str, title: str | None = None) -> str:
-    """Plot every return curve found in the runs' metrics; returns the PNG path."""
+    """Plot every return curve found in the runs' metrics; returns the PNG path. Points far
+    below the bulk are left off-axis and counted in the axis label."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -22,6 +38,7 @@ def plot_returns(run_dirs: list[str], out_path: str, title: str | None = None) -
 
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     drawn = 0
+    all_ys = []
     for run in run_dirs:
         rows = read_metrics(run)
         name = os.path.basename(os.path.normpath(run))
@@ -29,6 +46,7 @@ def plot_returns(run_dirs: list[str], out_path: str, title: str | None = None) -
             pts = [(r["iteration"], r[key]) for r in rows if r.get(key) is not None]
             if pts:
                 xs, ys = zip(*pts)
+                all_ys.extend(ys)
                 ax.plot(xs, ys, style, marker="." if len(xs) < 30 else None,
                         label=f"{label} ({name})" if len(run_dirs) > 1 else label)
                 drawn += 1
@@ -37,6 +55,12 @@ def plot_returns(run_dirs: list[str], out_path: str, title: str | None = None) -
         raise ValueError(f"no return curves in {run_dirs}")
     ax.set_xlabel("iteration")
     ax.set_ylabel("return")
+    floor = robust_lower_limit(all_ys)
+    if floor is not None:
+        hidden = sum(y < floor for y in all_ys)
+        top = max(all_ys)
+        ax.set_ylim(floor, top + 0.05 * (top - floor))
+        ax.set_ylabel(f"return ({hidden} point{'s' * (hidden != 1)} below {floor:.0f} not shown)")
     ax.set_title(title or ", ".join(os.path.basename(os.path.normpath(r)) for r in run_dirs))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)

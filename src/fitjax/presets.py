@@ -6,8 +6,9 @@
   pattern and learning rates follow PETS per task.
 - ``pets``: the original PETS per-task networks (Reacher 4x200, Pusher 3x200, Cartpole 3x500)
   and learning rates.
-- ``cpu``: sized so that a 100-iteration FIT run on Reacher fits in one to two hours on a
-  2-core CPU (smaller networks, population and particle count; see README for measurements).
+- ``cpu``: sized so that a 100-iteration FIT run on Reacher fits in about an hour on a
+  2-core CPU (2x200 networks, 5 particles, 3 CEM iterations, common TS-inf noise, a minimum
+  number of model-training steps; see the comments below and README for measurements).
 - ``smoke``: tiny, for tests and CI.
 """
 
@@ -47,9 +48,12 @@ class Preset:
         e, p = self.ensemble, self.planner
         return (
             f"preset {self.name}: ensemble {e.num_members} x {e.hidden_sizes} "
-            f"(lr {e.learning_rate}, {e.epochs} epochs, batch {e.batch_size}, {e.precision}); "
+            f"(lr {e.learning_rate}, {e.epochs} epochs"
+            + (f" / >= {e.min_steps} steps" if e.min_steps else "")
+            + f", batch {e.batch_size}, {e.precision}); "
             f"planner horizon {p.horizon}, {p.num_particles} particles, CEM "
             f"{p.cem.population}/{p.cem.elites} x {p.cem.iterations} it"
+            + (", shared noise" if p.shared_noise else "")
         )
 
 
@@ -74,16 +78,22 @@ def get_preset(name: str, env_name: str) -> Preset:
         planner = PlannerConfig(horizon=25, num_particles=20, cem=cem)
     elif name == "cpu":
         # Planning horizon stays at PETS's 25: with a perfect model, horizon 10-15 stalls the
-        # Reacher arm short of the goal (it cannot see far enough ahead for moving to pay off
-        # against the torque cost). The savings come from a 2x200 network, population 100 and
-        # 5 particles (one per member).
+        # Reacher arm short of the goal. CEM keeps PETS's population 400 / 40 elites: with a
+        # learned model, population 100 barely moved the arm (60-step MPC return -60 vs -31
+        # for 400; zero action about -61). The savings: a 2x200 network, 5 particles (one
+        # per member), 3 CEM iterations instead of 5 (-37 vs -31 on that test, 0.19 s vs
+        # 0.32 s per plan) and common TS-inf noise across the candidates. The ensemble
+        # takes at least 2000 minibatch steps per fit: PETS's 5 epochs are only ~25-50 steps
+        # on the first iterations' 150-300 transitions, and the first supervisors' MPC
+        # returns were -1400..-2100 (worse than random) with them.
         ensemble = EnsembleConfig(num_members=5, hidden_sizes=(200, 200),
                                   weight_decays=(2.5e-4, 5e-4, 7.5e-4) if env_name != "cartpole"
                                   else (1e-4, 2.5e-4, 5e-4),
-                                  learning_rate=lr, epochs=5, batch_size=32)
+                                  learning_rate=lr, epochs=5, batch_size=32, min_steps=2000)
         planner = PlannerConfig(
-            horizon=25, num_particles=5,
-            cem=CEMConfig(population=100, elites=10, iterations=5, alpha=0.1, epsilon=1e-3),
+            horizon=25, num_particles=5, shared_noise=True,
+            cem=CEMConfig(population=population, elites=elites, iterations=3, alpha=0.1,
+                          epsilon=1e-3),
         )
     else:  # smoke
         ensemble = EnsembleConfig(num_members=2, hidden_sizes=(32, 32),

@@ -77,3 +77,39 @@ def truncate_metrics(run_dir: str, iterations: int) -> None:
     with open(path, "w") as f:
         for row in rows:
             f.write(json.dumps(row) + "\n")
+
+
+def summarize_returns(rows: list[dict[str, Any]], key: str, last: int = 3) -> str | None:
+    """One line on how ``key`` moved over a run: first value, mean of the last ``last``, best."""
+    points = [(r["iteration"], r[key]) for r in rows
+              if r.get(key) is not None and math.isfinite(r[key])]
+    if not points:
+        return None
+    tail = [v for _, v in points[-last:]]
+    best_it, best = max(points, key=lambda p: p[1])
+    return (f"{key}: iteration {points[0][0]} {points[0][1]:.1f} -> mean of the last "
+            f"{len(tail)} evaluated {sum(tail) / len(tail):.1f} (best {best:.1f} at iteration {best_it})")
+
+
+def restore_run(run_dir: str):
+    """``(config, env, state, iteration)`` from a run folder's config and last checkpoint.
+
+    Raises ``FileNotFoundError`` (not a run folder) or ``CheckpointError`` (no/corrupt
+    checkpoint) with a message naming the folder.
+    """
+    import jax
+
+    from fitjax import checkpoint
+    from fitjax.cli import make_algorithm
+    from fitjax.config import config_from_dict
+
+    path = os.path.join(run_dir, CONFIG_FILE)
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"{run_dir!r} is not a run folder (missing {CONFIG_FILE})")
+    with open(path) as f:
+        saved = json.load(f)
+    cfg = config_from_dict(saved["config"])
+    env, init, _ = make_algorithm(cfg)
+    like = jax.eval_shape(init, jax.random.PRNGKey(0))
+    state, step = checkpoint.restore(os.path.join(os.path.abspath(run_dir), CHECKPOINT_DIR), like)
+    return cfg, env, state, step

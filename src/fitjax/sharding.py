@@ -67,17 +67,18 @@ def _relabel_with_keys(planner, model, states, keys, chunk: int):
     return actions.reshape(num_chunks * chunk, -1)[:n]
 
 
-def sharded_relabel(planner, model, states, key, mesh: Mesh | None = None, chunk: int = 4):
+def sharded_relabel(planner, model, states, key, mesh: Mesh | None = None, chunk: int | None = None):
     """First planned actions ``[N, A]`` for ``states[N, O]``, the states split over ``mesh``.
 
     ``planner`` comes from :func:`fitjax.planner.make_planner`, ``model`` is a
     ``DynamicsModel`` (replicated on every device). ``mesh`` is a 1-D mesh (default: all
-    devices, axis ``"states"``). ``chunk``: states per vmapped chunk on each device; pass the
-    planner's ``PlannerConfig.relabel_chunk`` to reproduce the unsharded relabel exactly
-    (default 4, the PlannerConfig default). Returns a host-addressable array when the mesh is
+    devices, axis ``"states"``). ``chunk``: states per vmapped chunk on each device (default:
+    the planner's ``PlannerConfig.relabel_chunk``, which reproduces the unsharded relabel
+    exactly). Returns a host-addressable array when the mesh is
     local; on a multi-host mesh the result is a global array sharded like the states.
     """
     mesh = make_mesh("states") if mesh is None else mesh
+    chunk = planner.config.relabel_chunk if chunk is None else chunk
     name, num_devices = _axis(mesh)
     states = jnp.asarray(states, jnp.float32)
     n = states.shape[0]

@@ -1,0 +1,111 @@
+"""Evaluate a trained run on fresh episodes: the learner's return and how close it gets to the
+goal, and optionally the MPC supervisor's (costly: one CEM plan per step).
+
+``python -m fitjax.evaluate RUN [--episodes 20] [--supervisor-episodes 2] [--seed 1000]``
+
+Restores the run's last checkpoint, rolls out the final learner (FIT runs) on ``--episodes``
+episodes in parallel with reset keys drawn from ``--seed`` (not the training keys), and the
+supervisor's MPC controller on ``--supervisor-episodes`` episodes (PETS runs: the PETS
+controller). Reports the mean and standard deviation of the return, the final goal distance
+(``env.goal_distance`` of the last observation: end effector to goal on Reacher, object to
+goal on Pusher, pole tip to upright on Cartpole) and the fraction of episodes that end within
+``--success-radius`` metres. Writes ``evaluation.json`` into the run folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+import jax
+import numpy as np
+
+
+def _summary(returns, final_distance, radius: float) -> dict:
+    returns, final_distance = np.asarray(returns), np.asarray(final_distance)
+    return {
+        "episodes": int(returns.size),
+        "return_mean": float(returns.mean()),
+        "return_std": float(returns.std()),
+        "final_distance_mean": float(final_distance.mean()),
+        "final_distance_max": float(final_distance.max()),
+        "success_rate": float(np.mean(final_distance < radius)),
+    }
+
+
+def evaluate_run(run_dir: str, episodes: int = 20, supervisor_episodes: int = 0, seed: int = 1000,
+                 success_radius: float = 0.05) -> dict:
+    """Evaluate ``run_dir``'s last checkpoint; returns (and writes) the summary dict."""
+    from fitjax import runs
+    from fitjax.learners import make_learner
+    from fitjax.rollout import batched_episodes
+    from fitjax.supervisor import make_supervisor
+
+    if episodes < 0 or supervisor_episodes < 0:
+        raise ValueError("episode counts must be >= 0")
+    cfg, env, state, iteration = runs.restore_run(run_dir)
+    learner_key, sup_key = jax.random.split(jax.random.PRNGKey(seed))
+    result = {"run": os.path.abspath(run_dir), "algo": cfg.algo, "env": cfg.env,
+              "iteration": int(iteration), "seed": seed, "success_radius": success_radius}
+    if cfg.algo == "fit" and episodes:
+        learner = make_learner(cfg.learner, env.observation_size, env.action_size,
+                               env.action_low, env.action_high)
+        traj = jax.jit(lambda p, k: batched_episodes(env, learner.act, p, k, episodes))(
+            state.learner.params, learner_key)
+        result["learner"] = _summary(traj.returns, env.goal_distance(traj.next_obs[:, -1]),
+                                     success_radius)
+    if supervisor_episodes:
+        sup = make_supervisor(env, cfg.ensemble, cfg.planner)
+        model = sup.ensemble.dynamics_model(state.ensemble)
+        trajs = [sup.planner.mpc_episode(model, k)
+                 for k in jax.random.split(sup_key, supervisor_episodes)]
+        result["supervisor"] = _summary(
+            [t.returns for t in trajs],
+            [env.goal_distance(t.next_obs[-1]) for t in trajs], success_radius)
+    with open(os.path.join(run_dir, "evaluation.json"), "w") as f:
+        json.dump(result, f, indent=2)
+    return result
+
+
+def format_result(result: dict) -> str:
+    lines = [f"{result['algo']} on {result['env']}, checkpoint at iteration {result['iteration']}:"]
+    for who in ("learner", "supervisor"):
+        r = result.get(who)
+        if r:
+            lines.append(
+                f"  {who}: return {r['return_mean']:.1f} ± {r['return_std']:.1f} over "
+                f"{r['episodes']} episodes; final distance to goal {r['final_distance_mean']:.3f} m "
+                f"(max {r['final_distance_max']:.3f}); {100 * r['success_rate']:.0f}% within "
+                f"{result['success_radius']:g} m")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m fitjax.evaluate", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("run", help="a run folder written by train.py")
+    p.add_argument("--episodes", type=int, default=20, help="learner episodes (FIT runs)")
+    p.add_argument("--supervisor-episodes", type=int, default=0,
+                   help="MPC supervisor episodes (about 30 s each with the cpu preset)")
+    p.add_argument("--seed", type=int, default=1000, help="seed of the evaluation reset keys")
+    p.add_argument("--success-radius", type=float, default=0.05, help="metres")
+    args = p.parse_args(argv)
+    import fitjax
+    from fitjax.checkpoint import CheckpointError
+
+    fitjax.enable_compilation_cache()
+    try:
+        result = evaluate_run(args.run, args.episodes, args.supervisor_episodes, args.seed,
+                              args.success_radius)
+    except (ValueError, FileNotFoundError, CheckpointError) as err:
+        print(f"evaluate: error: {err}", file=sys.stderr)
+        return 2
+    print(format_result(result))
+    print(f"wrote {os.path.join(args.run, 'evaluation.json')}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

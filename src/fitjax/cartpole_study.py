@@ -225,6 +225,8 @@ def _plot(results: dict, config: StudyConfig, out: str) -> tuple[str, str]:
 
 
 def _finish_log_plot(fig, ax, path: str) -> str:
+    import matplotlib.pyplot as plt
+
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     fig.tight_layout()

@@ -45,6 +45,8 @@ def evaluate_run(run_dir: str, episodes: int = 20, supervisor_episodes: int = 0,
 
     if episodes < 0 or supervisor_episodes < 0:
         raise ValueError("episode counts must be >= 0")
+    if not success_radius > 0:
+        raise ValueError(f"success radius must be > 0 metres, got {success_radius}")
     cfg, env, state, iteration = runs.restore_run(run_dir)
     learner_key, sup_key = jax.random.split(jax.random.PRNGKey(seed))
     result = {"run": os.path.abspath(run_dir), "algo": cfg.algo, "env": cfg.env,

@@ -25,6 +25,7 @@ def _run(argv, capsys=None):
         (["--iterations", "0"], "iterations"),
         (["--particles", "3", "--preset", "smoke"], "multiple of num_members"),
         (["--beta", "1.5"], "beta"),
+        (["--random-rollouts", "0"], "random_rollouts must be >= 1"),
     ],
 )
 def test_bad_flags_give_clear_errors(tmp_path, capsys, argv, message):

@@ -120,6 +120,21 @@ def test_pets_iteration(short_env):
     assert np.isfinite(float(m["pets_return"]))
 
 
+def test_several_random_start_rollouts(short_env):
+    """``random_rollouts`` episodes of uniform-random actions train psi_1 (PETS: 1); the model
+    buffer holds them ahead of the learner's (FIT) or the controller's (PETS) transitions."""
+    for algo, make in (("fit", make_fit), ("pets", make_pets)):
+        cfg = _config(algo=algo, random_rollouts=3)
+        init, step = make(cfg, short_env)
+        s = jax.jit(init)(jax.random.PRNGKey(6))
+        assert int(s.transitions.size) == 3 * HORIZON
+        assert s.transitions.capacity == (3 + cfg.iterations) * HORIZON
+        actions = np.asarray(s.transitions.data["action"][: 3 * HORIZON])
+        assert len(np.unique(actions.round(5))) > 2 * HORIZON  # random, not repeated
+        s, m = jax.jit(step)(s)
+        assert int(m["model_size"]) == 4 * HORIZON
+
+
 def test_bad_configs_are_clear():
     with pytest.raises(ValueError, match="unknown environment"):
         make_config(env="hopper")
@@ -130,6 +145,8 @@ def test_bad_configs_are_clear():
         dataclasses.replace(cfg, planner=dataclasses.replace(cfg.planner, num_particles=3)).validate()
     with pytest.raises(ValueError, match="beta"):
         make_config(env="reacher", preset="smoke", beta=2.0)
+    with pytest.raises(ValueError, match="random_rollouts must be >= 1"):
+        make_config(env="reacher", preset="smoke", random_rollouts=0)
 
 
 def test_learner_improves_from_random_start():

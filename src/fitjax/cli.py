@@ -40,6 +40,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="roll out the MPC supervisor after iterations k, 2k, ... and the last "
                         "(0: never; FIT only)")
     p.add_argument("--rollouts", type=int, default=1, help="learner rollouts per iteration, in parallel")
+    p.add_argument("--random-rollouts", type=int, default=None,
+                   help="uniform-random rollouts that train the first supervisor (PETS: 1); "
+                        "default: the preset's")
     p.add_argument("--beta", type=float, default=0.0,
                    help="DAgger beta: probability of executing the supervisor's action while collecting")
     p.add_argument("--beta-decay", type=float, default=1.0, help="beta_i = beta * beta_decay**i")
@@ -81,6 +84,7 @@ def config_from_args(args):
         learner_config=learner_cfg, rollouts_per_iteration=args.rollouts, beta=args.beta,
         beta_decay=args.beta_decay, refresh_labels=args.refresh_labels,
         eval_supervisor_every=args.eval_every,
+        **({"random_rollouts": args.random_rollouts} if args.random_rollouts is not None else {}),
         env_overrides=(("horizon", args.env_horizon),) if args.env_horizon else (),
     )
     planner, ensemble = cfg.planner, cfg.ensemble

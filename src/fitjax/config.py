@@ -27,6 +27,8 @@ class RunConfig:
     ensemble: EnsembleConfig = EnsembleConfig()
     planner: PlannerConfig = PlannerConfig()
     rollouts_per_iteration: int = 1
+    # Uniform-random rollouts that train the first supervisor (PETS: 1; the preset decides).
+    random_rollouts: int = 1
     # DAgger beta: probability of executing the supervisor's action while collecting, decayed
     # geometrically per iteration (beta_i = beta * beta_decay**i). The paper uses beta = 0.
     beta: float = 0.0
@@ -45,6 +47,8 @@ class RunConfig:
             problems.append(f"rollouts_per_iteration must be >= 1, got {self.rollouts_per_iteration}")
         if not 0.0 <= self.beta <= 1.0:
             problems.append(f"beta must be in [0, 1], got {self.beta}")
+        if self.random_rollouts < 1:
+            problems.append(f"random_rollouts must be >= 1, got {self.random_rollouts}")
         if not 0.0 < self.beta_decay <= 1.0:
             problems.append(f"beta_decay must be in (0, 1], got {self.beta_decay}")
         if self.eval_supervisor_every < 0:
@@ -75,7 +79,8 @@ def make_config(env: str = "reacher", preset: str = "cpu", algo: str = "fit",
     if unknown:
         raise ValueError(f"unknown run option(s) {unknown}; valid: {sorted(fields)}")
     cfg = RunConfig(env=env, algo=algo, preset=preset, iterations=iterations,
-                    learner=learner_cfg, ensemble=p.ensemble, planner=p.planner)
+                    learner=learner_cfg, ensemble=p.ensemble, planner=p.planner,
+                    random_rollouts=p.random_rollouts)
     return dataclasses.replace(cfg, **overrides).validate()
 
 

@@ -66,7 +66,7 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
     horizon, rollouts = env.horizon, config.rollouts_per_iteration
     per_iteration = horizon * rollouts
     dagger_capacity = config.iterations * per_iteration
-    model_capacity = horizon + dagger_capacity
+    model_capacity = horizon * config.random_rollouts + dagger_capacity
     mixing = config.beta > 0.0
 
     def collection_policy(params, obs, key):
@@ -86,7 +86,7 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
 
     def init(key: jax.Array) -> FitState:
         key, sup_key, learner_key = jax.random.split(key, 3)
-        ensemble_state, transitions, _ = sup.start(sup_key, model_capacity)
+        ensemble_state, transitions, _ = sup.start(sup_key, model_capacity, config.random_rollouts)
         learner_state = learner.init(learner_key)
         obs = jnp.zeros((env.observation_size,), jnp.float32)
         act = jnp.zeros((env.action_size,), jnp.float32)

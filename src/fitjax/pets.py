@@ -25,15 +25,15 @@ class PetsState:
 
 
 def make_pets(config: RunConfig, env) -> tuple[Callable, Callable]:
-    """``(init, step)``: one uniform-random rollout, then per iteration an MPC rollout,
-    its transitions added, and the ensemble retrained."""
+    """``(init, step)``: ``random_rollouts`` uniform-random rollouts (PETS: 1), then per
+    iteration an MPC rollout, its transitions added, and the ensemble retrained."""
     config.validate()
     sup = make_supervisor(env, config.ensemble, config.planner)
-    capacity = (1 + config.iterations) * env.horizon
+    capacity = (config.random_rollouts + config.iterations) * env.horizon
 
     def init(key: jax.Array) -> PetsState:
         key, sup_key = jax.random.split(key)
-        ensemble_state, transitions, _ = sup.start(sup_key, capacity)
+        ensemble_state, transitions, _ = sup.start(sup_key, capacity, config.random_rollouts)
         return PetsState(key=key, iteration=jnp.zeros((), jnp.int32), ensemble=ensemble_state,
                          transitions=transitions)
 

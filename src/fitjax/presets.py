@@ -8,7 +8,8 @@
   and learning rates.
 - ``cpu``: sized so that a 100-iteration FIT run on Reacher fits in about an hour on a
   2-core CPU (2x200 networks, 5 particles, 3 CEM iterations, common TS-inf noise, a minimum
-  number of model-training steps; see the comments below and README for measurements).
+  number of model-training steps, 10 random start rollouts; see the comments below and README
+  for measurements).
 - ``smoke``: tiny, for tests and CI.
 """
 
@@ -43,6 +44,7 @@ class Preset:
     name: str
     ensemble: EnsembleConfig
     planner: PlannerConfig
+    random_rollouts: int = 1  # uniform-random rollouts before the first model fit (PETS: 1)
 
     def describe(self) -> str:
         e, p = self.ensemble, self.planner
@@ -54,6 +56,7 @@ class Preset:
             f"planner horizon {p.horizon}, {p.num_particles} particles, CEM "
             f"{p.cem.population}/{p.cem.elites} x {p.cem.iterations} it"
             + (", shared noise" if p.shared_noise else "")
+            + f"; {self.random_rollouts} random start rollout(s)"
         )
 
 
@@ -103,4 +106,8 @@ def get_preset(name: str, env_name: str) -> Preset:
             horizon=5, num_particles=2,
             cem=CEMConfig(population=32, elites=4, iterations=2, alpha=0.1, epsilon=1e-3),
         )
-    return Preset(name=name, ensemble=ensemble, planner=planner)
+    # cpu: 10 uniform-random start episodes instead of PETS's 1. A first model fitted on one
+    # episode (plus the initial learner's zero-torque one) scored -1383 as an MPC controller on
+    # Reacher, on 10 episodes -70; its labels caused FIT's early blow-ups (returns -2000..-4000).
+    random_rollouts = 10 if name == "cpu" else 1
+    return Preset(name=name, ensemble=ensemble, planner=planner, random_rollouts=random_rollouts)

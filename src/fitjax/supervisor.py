@@ -26,11 +26,16 @@ class Supervisor(NamedTuple):
         act = jnp.zeros((self.env.action_size,), jnp.float32)
         return buffer_init(capacity, {"obs": obs, "action": act, "next_obs": obs})
 
-    def start(self, key: jax.Array, capacity: int) -> tuple[EnsembleState, Buffer, dict]:
-        """PETS start: one uniform-random rollout, then the first model fit (psi_1)."""
+    def start(self, key: jax.Array, capacity: int, random_rollouts: int = 1
+              ) -> tuple[EnsembleState, Buffer, dict]:
+        """PETS start: ``random_rollouts`` uniform-random rollouts (PETS: 1), then the first
+        model fit (psi_1)."""
+        if random_rollouts < 1:
+            raise ValueError(f"random_rollouts must be >= 1, got {random_rollouts}")
         init_key, roll_key, train_key = jax.random.split(key, 3)
         ensemble_state = self.ensemble.init(init_key)
-        traj = batched_episodes(self.env, uniform_random_policy(self.env), None, roll_key, 1)
+        traj = batched_episodes(self.env, uniform_random_policy(self.env), None, roll_key,
+                                random_rollouts)
         transitions = add_transitions(self.empty_transitions(capacity), traj)
         ensemble_state, metrics = self.ensemble.train(ensemble_state, transitions, train_key)
         return ensemble_state, transitions, {"random_return": traj.returns.mean(), **metrics}

@@ -1,0 +1,43 @@
+"""Named presets: the original PETS / FIT-paper settings, and what the cpu preset changes."""
+
+import pytest
+
+from fitjax.config import make_config
+from fitjax.presets import PRESETS, get_preset
+
+ENVS = ("reacher", "pusher", "cartpole")
+
+
+@pytest.mark.parametrize("env", ENVS)
+@pytest.mark.parametrize("name", PRESETS)
+def test_every_preset_builds_a_valid_run(name, env):
+    preset = get_preset(name, env)
+    cfg = make_config(env=env, preset=name)
+    assert cfg.ensemble == preset.ensemble and cfg.planner == preset.planner
+    assert cfg.random_rollouts == preset.random_rollouts
+    assert f"{preset.random_rollouts} random start rollout" in preset.describe()
+
+
+def test_paper_and_pets_keep_the_original_settings():
+    for env, (population, elites) in {"reacher": (400, 40), "pusher": (500, 50)}.items():
+        for name in ("paper", "pets"):
+            p = get_preset(name, env)
+            assert (p.planner.cem.population, p.planner.cem.elites) == (population, elites)
+            assert p.planner.cem.iterations == 5 and p.planner.num_particles == 20
+            assert p.planner.horizon == 25 and p.random_rollouts == 1
+            assert p.ensemble.num_members == 5 and p.ensemble.epochs == 5
+    assert get_preset("paper", "reacher").ensemble.hidden_sizes == (500, 500, 500)
+    assert get_preset("pets", "reacher").ensemble.hidden_sizes == (200,) * 4
+    assert get_preset("pets", "pusher").ensemble.hidden_sizes == (200,) * 3
+
+
+def test_cpu_preset_starts_from_ten_random_episodes():
+    assert get_preset("cpu", "reacher").random_rollouts == 10
+    assert make_config(env="reacher", preset="cpu", random_rollouts=2).random_rollouts == 2
+
+
+def test_unknown_names_are_clear():
+    with pytest.raises(ValueError, match="unknown preset 'huge'"):
+        get_preset("huge", "reacher")
+    with pytest.raises(ValueError, match="no presets for environment 'hopper'"):
+        get_preset("cpu", "hopper")

@@ -163,3 +163,31 @@ def test_masked_mean_std_ignores_invalid_rows():
     mean, std = masked_mean_std(x, jnp.array([1.0, 1.0, 0.0]))
     np.testing.assert_allclose(mean, [2.0, 5.0])
     np.testing.assert_allclose(std, [1.0, 1.0])  # constant feature -> std 1
+
+
+def test_constant_columns_centre_to_exactly_zero():
+    """150 copies of one state (Reacher's first, zero-torque rollout): ``x - mean`` must be
+    exactly 0, or Adam trains the MLP's first layer on float32 rounding noise."""
+    state = jnp.array([0.1, 0.2437, -0.0575, 1.3, 0.0], jnp.float32)
+    x = jnp.zeros((750, 5)).at[:150].set(state)
+    mask = (jnp.arange(750) < 150).astype(jnp.float32)
+    plain_residual = np.asarray(state - jnp.sum(mask[:, None] * x, 0) / 150.0)
+    assert np.any(plain_residual != 0)  # the naive mean does leave rounding behind
+    mean, std = jax.jit(masked_mean_std)(x, mask)
+    np.testing.assert_array_equal(np.asarray(state - mean), 0.0)
+    np.testing.assert_array_equal(np.asarray(std), 1.0)
+
+
+def test_mlp_fitted_on_one_repeated_state_stays_constant():
+    """Nothing in the data distinguishes directions in state space, so the fitted policy
+    must not either: the action at a perturbed state equals the action at the data."""
+    state = jnp.array([0.1, 0.2437, -0.0575, 1.3, 0.0, -0.7], jnp.float32)
+    label = jnp.array([3.0, -2.0], jnp.float32)
+    low, high = -jnp.full((2,), 20.0), jnp.full((2,), 20.0)
+    learner = make_learner(LearnerConfig(kind="mlp", epochs=50), 6, 2, low, high)
+    buf = buffer_add(buffer_init(750, {"obs": jnp.zeros(6), "label": jnp.zeros(2)}),
+                     {"obs": jnp.tile(state, (150, 1)), "label": jnp.tile(label, (150, 1))})
+    s, _ = jax.jit(learner.fit)(learner.init(jax.random.PRNGKey(0)), buf, jax.random.PRNGKey(1))
+    at_data = learner.apply(s.params, state)
+    moved = learner.apply(s.params, state + jnp.array([0.1, -0.1, 0.1, 2.0, 3.0, -1.0]))
+    np.testing.assert_allclose(np.asarray(moved), np.asarray(at_data), atol=1e-6)

@@ -32,6 +32,7 @@ import optax
 from flax import struct
 
 from fitjax.buffer import Buffer
+from fitjax.stats import masked_mean_std
 
 __all__ = [
     "DynamicsModel",
@@ -150,15 +151,9 @@ def soft_bound_logvar(raw: jax.Array, max_logvar: jax.Array, min_logvar: jax.Arr
 
 def masked_standardization(x: jax.Array, mask: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Two-pass float32 mean/std of the rows of ``x[N, D]`` where ``mask[N]`` is true
-    (population std, like ``np.std``); near-constant features (and an empty mask) get std 1."""
-    x = x.astype(jnp.float32)
-    m = mask.astype(bool)[:, None]
-    count = jnp.maximum(jnp.sum(mask.astype(jnp.float32)), 1.0)
-    mean = jnp.sum(jnp.where(m, x, 0.0), axis=0) / count
-    var = jnp.sum(jnp.where(m, jnp.square(x - mean), 0.0), axis=0) / count
-    std = jnp.sqrt(var)
-    std = jnp.where(std < 1e-6 * (1.0 + jnp.abs(mean)), 1.0, std)
-    return mean, std
+    (population std, like ``np.std``); constant columns centre to exactly 0 and get std 1,
+    as does an empty mask (:func:`fitjax.stats.masked_mean_std`)."""
+    return masked_mean_std(x, mask.astype(jnp.float32))
 
 
 def _masked_permutation(key: jax.Array, valid: jax.Array) -> jax.Array:

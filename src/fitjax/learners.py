@@ -25,31 +25,14 @@ import optax
 from flax import struct
 
 from fitjax.buffer import Buffer
+from fitjax.stats import masked_mean, masked_mean_std  # noqa: F401  (re-exported)
 
 KINDS = ("linear", "mlp")
 
 
 # --------------------------------------------------------------------------------------
-# Shared masked statistics and the weighted ridge solve (also used by fitjax.regret)
+# The weighted ridge solve (also used by fitjax.regret)
 # --------------------------------------------------------------------------------------
-
-
-def masked_mean(x: jax.Array, weights: jax.Array) -> jax.Array:
-    """Weighted mean over the leading axis: ``Σ w x / Σ w`` (0 when all weights are 0).
-
-    ``x`` is ``[n, ...]``, ``weights`` ``[n]`` (a 0/1 mask or any non-negative weights).
-    """
-    w = weights.reshape(weights.shape + (1,) * (x.ndim - 1)).astype(x.dtype)
-    total = jnp.sum(w * jnp.where(w > 0, x, 0.0), axis=0)  # garbage (even NaN) rows drop out
-    return total / jnp.maximum(jnp.sum(weights), jnp.finfo(x.dtype).tiny)
-
-
-def masked_mean_std(x: jax.Array, weights: jax.Array, min_std: float = 1e-6):
-    """Weighted per-feature mean and std over rows of ``x`` ``[n, d]``; a std below
-    ``min_std`` (constant feature, or no data) is replaced by 1."""
-    mean = masked_mean(x, weights)
-    std = jnp.sqrt(masked_mean(jnp.square(x - mean), weights))
-    return mean, jnp.where(std < min_std, 1.0, std)
 
 
 def weighted_ridge(x: jax.Array, y: jax.Array, weights: jax.Array, alpha: float):

@@ -6,7 +6,7 @@
   pattern and learning rates follow PETS per task.
 - ``pets``: the original PETS per-task networks (Reacher 4x200, Pusher 3x200, Cartpole 3x500)
   and learning rates.
-- ``cpu``: sized so that a 100-iteration FIT run on Reacher fits in about an hour on a
+- ``cpu``: sized so that a 100-iteration FIT run on Reacher takes about 1-1.5 hours on a
   2-core CPU (2x200 networks, 5 particles, 3 CEM iterations, common TS-inf noise, a minimum
   number of model-training steps, 10 random start rollouts; see the comments below and README
   for measurements).

@@ -137,7 +137,7 @@ def child_main(a):
             "relabel": lambda: c_rel(model, states, k_rel),
             "matmul": lambda: c_mm(x0, ws),
             "network": lambda: c_net(x0, ws),
-        }, rounds=reps if not heavy else 3, budget_s=a["budget"])
+        }, rounds=a["reps"] if not heavy else a["heavy_rounds"], budget_s=a["budget"])
         r["plan_s"], r["plan_reps"] = t["plan"]["min"], t["plan"]["n"]
         r["cem_iterations_run"] = its
         r["relabel_s"], r["relabel_reps"] = t["relabel"]["min"], t["relabel"]["n"]
@@ -233,8 +233,9 @@ def main(argv=None):
                         help="CEM iterations actually run for pets/paper (0: the preset's own); "
                              "per-plan times are then also reported scaled")
     parser.add_argument("--relabel-states", type=int, default=16, help="states per relabel call (heavy: 4)")
-    parser.add_argument("--reps", type=int, default=5)
-    parser.add_argument("--budget", type=float, default=20.0, help="seconds per measurement before stopping")
+    parser.add_argument("--reps", type=int, default=9, help="interleaved timing rounds (best of)")
+    parser.add_argument("--heavy-rounds", type=int, default=5, help="rounds for pets/paper")
+    parser.add_argument("--budget", type=float, default=30.0, help="seconds per measurement before stopping")
     parser.add_argument("--no-breakdown", action="store_true", help="skip the mean-model / no-model plans")
     parser.add_argument("--horizon", type=int, default=0, help="env horizon of the random episode")
     parser.add_argument("--seed", type=int, default=0)
@@ -269,7 +270,8 @@ def main(argv=None):
             for variant, flags, shared_noise in variants:
                 spec = {"task": args.task, "preset": preset, "precisions": precisions, "data": data,
                         "relabel_states": 4 if preset in HEAVY else args.relabel_states,
-                        "reps": args.reps, "budget": args.budget, "seed": args.seed,
+                        "reps": args.reps, "heavy_rounds": args.heavy_rounds,
+                        "budget": args.budget, "seed": args.seed,
                         "heavy_iterations": args.heavy_iterations, "breakdown": not args.no_breakdown,
                         "count_relabel_iterations": not args.quick, "shared_noise": shared_noise}
                 print(f"[{preset}, {variant}, noise {'own' if shared_noise is None else shared_noise}]",
@@ -293,7 +295,7 @@ def main(argv=None):
         "*shared* = common random numbers across a CEM iteration's candidates (`PlannerConfig.shared_noise`). "
         "Plan = one `planner.plan` from the first state; relabel = "
         f"one `planner.relabel` of {args.relabel_states} states (pets/paper: 4). Plan, relabel and the "
-        f"two references are timed in interleaved rounds (up to {args.reps}; pets/paper: 3) and the "
+        f"two references are timed in interleaved rounds (up to {args.reps}; pets/paper: {args.heavy_rounds}; at most {args.budget:.0f} s) and the "
         "best of each is reported, so that a noisy machine slows all of them alike. GFLOP/s counts only "
         "the ensemble matmuls (2 x pop x particles x horizon x CEM iterations run x sum(in x out)); the "
         "*matmul* reference is a jitted `lax.scan` of the same `[E, pop*P/E, in] @ [E, in, out]` chain, "

@@ -9,9 +9,11 @@ bfloat16 does to the chosen actions, and the effect of fitjax's XLA CPU flags.
 FLOPs per plan = 2 x population x particles x horizon x (CEM iterations actually run) x MACs
 of one member forward pass (sum of in x out over the layers). The matmul reference runs the
 same chain of ``[E, population*particles/E, in] @ [E, in, out]`` products (``horizon x
-iterations`` times, in a ``lax.scan``) with the planner's precision settings. ``pets`` and
-``paper`` run a reduced number of CEM iterations (``--heavy-iterations``) and the per-plan
-times are also given scaled to the preset's iterations (labelled). Every configuration runs in
+iterations`` times, in a ``lax.scan``) with the planner's precision settings; relabel, which
+plans ``relabel_chunk`` states per vmapped call, against the same chain with that many times
+the rows. ``pets`` and ``paper`` run a reduced number of CEM iterations
+(``--heavy-iterations``) and the per-plan times are also given scaled to the preset's
+iterations (labelled). Every configuration runs in
 a subprocess, with fitjax's XLA flags and (for ``--flags-presets``) with
 ``FITJAX_NO_XLA_FLAGS=1``.
 
@@ -131,13 +133,26 @@ def child_main(a):
                    for k, i, o in zip(wk, sizes[:-1], sizes[1:]))
         c_mm, _ = C.timed_compile(matmul_chain(precision, horizon * its), x0, ws)
         c_net, _ = C.timed_compile(matmul_chain(precision, horizon * its, network=True), x0, ws)
-        # Interleaved rounds, best of each: the ratios compare like with like on a noisy machine.
-        t = C.time_interleaved({
+        timed = {
             "plan": lambda: c_plan(model, states[0], k_plan, init_mean),
             "relabel": lambda: c_rel(model, states, k_rel),
             "matmul": lambda: c_mm(x0, ws),
             "network": lambda: c_net(x0, ws),
-        }, rounds=a["reps"] if not heavy else a["heavy_rounds"], budget_s=a["budget"])
+        }
+        # relabel plans `chunk` states per vmapped call: its matmuls have chunk x the rows of a
+        # plan's (and run faster), so it gets references of its own shapes.
+        chunk = min(planner_cfg.relabel_chunk, n)
+        if chunk > 1:
+            x0_rel = jnp.tile(x0, (1, chunk, 1))
+            c_mm_rel, _ = C.timed_compile(matmul_chain(precision, horizon * its), x0_rel, ws)
+            c_net_rel, _ = C.timed_compile(matmul_chain(precision, horizon * its, network=True), x0_rel, ws)
+            timed["relabel_matmul"] = lambda: c_mm_rel(x0_rel, ws)
+            timed["relabel_network"] = lambda: c_net_rel(x0_rel, ws)
+        # Interleaved rounds, best of each: the ratios compare like with like on a noisy machine.
+        t = C.time_interleaved(timed, rounds=a["reps"] if not heavy else a["heavy_rounds"],
+                               budget_s=a["budget"])
+        if chunk == 1:
+            t["relabel_matmul"], t["relabel_network"] = t["matmul"], t["network"]
         r["plan_s"], r["plan_reps"] = t["plan"]["min"], t["plan"]["n"]
         r["cem_iterations_run"] = its
         r["relabel_s"], r["relabel_reps"] = t["relabel"]["min"], t["relabel"]["n"]
@@ -156,9 +171,12 @@ def child_main(a):
         r["matmul_s"] = t["matmul"]["min"]
         r["matmul_gflops"] = flop_plan / r["matmul_s"] / 1e9
         r["network_gflops"] = flop_plan / t["network"]["min"] / 1e9
+        r["relabel_rows_per_member"] = chunk * pop * particles // members
+        r["relabel_matmul_gflops"] = chunk * flop_plan / t["relabel_matmul"]["min"] / 1e9
         r["plan_over_matmul"] = r["plan_gflops"] / r["matmul_gflops"]
-        r["relabel_over_matmul"] = r["relabel_gflops"] / r["matmul_gflops"]
+        r["relabel_over_matmul"] = r["relabel_gflops"] / r["relabel_matmul_gflops"]
         r["network_over_matmul"] = r["network_gflops"] / r["matmul_gflops"]
+        r["relabel_network_over_matmul"] = t["relabel_matmul"]["min"] / t["relabel_network"]["min"]
         if not heavy and a["breakdown"]:
             # What the time goes to: the same plan with the mean model (no TS sampling noise)
             # and with a free model (no network at all: CEM sampling, costs, top-k only).
@@ -209,8 +227,8 @@ COLUMNS = [
     "horizon", "cem_iterations_config", "cem_iterations_run", "scaled", "plan_s", "plan_s_scaled",
     "relabel_states", "relabel_chunk", "relabel_s", "relabel_per_state_s", "relabel_per_state_s_scaled",
     "relabel_cem_iterations_mean", "macs_per_forward", "flop_per_plan", "plan_gflops", "relabel_gflops",
-    "matmul_s", "matmul_gflops", "plan_over_matmul", "relabel_over_matmul", "network_gflops",
-    "network_over_matmul", "plan_mean_model_s", "plan_no_model_s",
+    "matmul_s", "matmul_gflops", "plan_over_matmul", "relabel_rows_per_member", "relabel_matmul_gflops",
+    "relabel_over_matmul", "network_gflops", "network_over_matmul", "relabel_network_over_matmul", "plan_mean_model_s", "plan_no_model_s",
     "mean_abs_da_vs_f32_rel", "max_abs_da_vs_f32_rel", "plan_compile_s", "relabel_compile_s",
     "plan_reps", "relabel_reps", "peak_rss_mb",
 ]
@@ -295,13 +313,15 @@ def main(argv=None):
         "*shared* = common random numbers across a CEM iteration's candidates (`PlannerConfig.shared_noise`). "
         "Plan = one `planner.plan` from the first state; relabel = "
         f"one `planner.relabel` of {args.relabel_states} states (pets/paper: 4). Plan, relabel and the "
-        f"two references are timed in interleaved rounds (up to {args.reps}; pets/paper: {args.heavy_rounds}; at most {args.budget:.0f} s) and the "
+        f"references are timed in interleaved rounds (up to {args.reps}; pets/paper: {args.heavy_rounds}; at most {args.budget:.0f} s) and the "
         "best of each is reported, so that a noisy machine slows all of them alike. GFLOP/s counts only "
         "the ensemble matmuls (2 x pop x particles x horizon x CEM iterations run x sum(in x out)); the "
         "*matmul* reference is a jitted `lax.scan` of the same `[E, pop*P/E, in] @ [E, in, out]` chain, "
         "same precision settings (float32: Precision.HIGHEST; bfloat16: bf16 inputs, float32 "
         "accumulation), in the same process; the *network* reference adds the biases and swish "
-        "between the layers (the forward pass alone: a bound for any planner on this network).",
+        "between the layers (the forward pass alone: a bound for any planner on this network). "
+        "Relabel is compared with references of its own shapes: it plans `relabel_chunk` states per "
+        "vmapped call, so its matmuls have `relabel_chunk` x the rows of a plan's (`rows/member`).",
         f"*Scaled*: pets/paper ran {args.heavy_iterations} CEM iteration(s) instead of the preset's; the "
         "'scaled' columns multiply by (preset iterations / iterations run). Shared machine: noisy, single run.",
         f"Whole run: {(time.perf_counter() - t_start) / 60:.1f} min.",
@@ -315,8 +335,11 @@ def main(argv=None):
         ("plan_s", "plan s"), ("plan_s_scaled", "plan s (scaled)"), ("relabel_per_state_s", "relabel s/state"),
         ("relabel_per_state_s_scaled", "relabel s/state (scaled)"), ("plan_gflops", "plan GFLOP/s"),
         ("relabel_gflops", "relabel GFLOP/s"), ("matmul_gflops", "matmul GFLOP/s"),
-        ("plan_over_matmul", "plan / matmul"), ("relabel_over_matmul", "relabel / matmul"),
-        ("network_over_matmul", "network / matmul"), ("peak_rss_mb", "peak RSS MiB"),
+        ("plan_over_matmul", "plan / matmul"), ("network_over_matmul", "network / matmul"),
+        ("relabel_rows_per_member", "relabel rows/member"),
+        ("relabel_matmul_gflops", "matmul GFLOP/s (relabel shapes)"),
+        ("relabel_over_matmul", "relabel / matmul (relabel shapes)"),
+        ("relabel_network_over_matmul", "network / matmul (relabel shapes)"), ("peak_rss_mb", "peak RSS MiB"),
     ])
     lines += ["", "## Where a plan's time goes (float32 model vs mean model vs no model)", ""]
     lines += C.md_table([r for r in main_rows if r.get("plan_no_model_s")], [

@@ -110,7 +110,12 @@ def make_planner(env, config: PlannerConfig = PlannerConfig()) -> Planner:
         before = jnp.concatenate([particles[None], states[:-1]], axis=0)
         acts = jnp.broadcast_to(actions[:, None, :], (horizon, num_particles, actions.shape[-1]))
         costs = jax.vmap(step_cost)(before, acts, states)  # [H, P]
-        return jnp.mean(jnp.sum(costs, axis=0))
+        # Summed over steps and averaged over particles as a matrix-vector product, not a
+        # reduce: XLA:CPU fuses the whole cost computation into a reduction loop, which it does
+        # not vectorise (4-5x slower for Reacher's kinematics; a cpu-preset plan ~4% faster).
+        return jnp.einsum("hp,h,p->", costs, jnp.ones(horizon, jnp.float32),
+                          jnp.full(num_particles, 1.0 / num_particles, jnp.float32),
+                          precision=jax.lax.Precision.HIGHEST)
 
     def score(model, obs, samples, key):
         """TS-inf costs ``[N]`` of candidate sequences ``samples[N, H, A]`` from ``obs``."""

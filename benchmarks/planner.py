@@ -227,8 +227,9 @@ COLUMNS = [
     "horizon", "cem_iterations_config", "cem_iterations_run", "scaled", "plan_s", "plan_s_scaled",
     "relabel_states", "relabel_chunk", "relabel_s", "relabel_per_state_s", "relabel_per_state_s_scaled",
     "relabel_cem_iterations_mean", "macs_per_forward", "flop_per_plan", "plan_gflops", "relabel_gflops",
-    "matmul_s", "matmul_gflops", "plan_over_matmul", "relabel_rows_per_member", "relabel_matmul_gflops",
-    "relabel_over_matmul", "network_gflops", "network_over_matmul", "relabel_network_over_matmul", "plan_mean_model_s", "plan_no_model_s",
+    "matmul_s", "matmul_gflops", "plan_over_matmul", "relabel_rows_per_member",
+    "relabel_matmul_gflops", "relabel_over_matmul", "network_gflops", "network_over_matmul",
+    "relabel_network_over_matmul", "plan_mean_model_s", "plan_no_model_s",
     "mean_abs_da_vs_f32_rel", "max_abs_da_vs_f32_rel", "plan_compile_s", "relabel_compile_s",
     "plan_reps", "relabel_reps", "peak_rss_mb",
 ]

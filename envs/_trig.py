@@ -4,8 +4,8 @@ XLA:CPU evaluates ``jnp.sin``/``jnp.cos`` one element at a time (about 5 ns each
 machine this project targets, against 0.6 ns for ``exp``), and the Reacher planning cost needs
 14 of them per particle and step. This version vectorises: Cody-Waite reduction to
 ``[-pi/4, pi/4]`` and the Cephes single-precision polynomials: within 2e-7 of the exact values
-for ``|x| <= 1e4`` (tested on ``|x| <= 50`` and at ``+-1e4``); beyond, the reduction loses bits but the results
-stay in ``[-1, 1]``; NaN for non-finite input, like ``jnp.sin``.
+for ``|x| <= 1e4`` (tested on ``|x| <= 50`` and at ``+-1e4``); beyond, the reduction loses bits
+but the results stay in ``[-1, 1]``; NaN for non-finite input, like ``jnp.sin``.
 """
 
 from __future__ import annotations

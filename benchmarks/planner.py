@@ -56,24 +56,35 @@ def layer_sizes(ens_cfg, input_size, obs_size):
     return (input_size, *ens_cfg.hidden_sizes, 2 * obs_size)
 
 
-def matmul_chain(precision, steps, network=False):
+def matmul_chain(precision, steps, network=False, member_by_member=False):
     """Jitted ``steps`` x (chain of ``[E,M,i] @ [E,i,o]`` products), each step fed by the last.
 
-    ``network``: the ensemble's forward pass alone, i.e. the same chain plus the bias and
-    fitjax's swish between layers, vmapped over the ``M`` rows as the planner vmaps its
-    candidates (a bound for any planner on this network)."""
+    ``member_by_member``: the same products as E separate ``[M,i] @ [i,o]`` chains, one member
+    after the other (the layout the planner's ensemble uses). ``network``: the ensemble's
+    forward pass alone, i.e. the same chain plus the bias and fitjax's swish between layers,
+    vmapped over the ``M`` rows as the planner vmaps its candidates (a bound for any planner
+    on this network)."""
     bf16 = precision == "bfloat16"
     prec = None if bf16 else jax.lax.Precision.HIGHEST
 
-    def chain(h, ws):
+    def product(h, w, spec):
+        a, b = (h.astype(jnp.bfloat16), w.astype(jnp.bfloat16)) if bf16 else (h, w)
+        return jnp.einsum(spec, a, b, precision=prec, preferred_element_type=jnp.float32)
+
+    def layers(h, ws, spec, bias_of):
         for i, w in enumerate(ws):
-            a, b = (h.astype(jnp.bfloat16), w.astype(jnp.bfloat16)) if bf16 else (h, w)
-            h = jnp.einsum("emi,eio->emo", a, b, precision=prec, preferred_element_type=jnp.float32)
+            h = product(h, w, spec)
             if network:
-                h = h + w[:, :1, :]  # a bias of the right shape
+                h = h + bias_of(w)  # a bias of the right shape
                 if i < len(ws) - 1:
                     h = swish(h)
         return h
+
+    def chain(h, ws):  # h [E, M, i]
+        if member_by_member:
+            return jnp.stack([layers(h[e], [w[e] for w in ws], "mi,io->mo", lambda w: w[0])
+                              for e in range(h.shape[0])])
+        return layers(h, ws, "emi,eio->emo", lambda w: w[:, :1, :])
 
     def run(x, ws):
         def body(x, _):
@@ -86,6 +97,24 @@ def matmul_chain(precision, steps, network=False):
         return jax.lax.scan(body, x, None, length=steps)[0]
 
     return jax.jit(run)
+
+
+def reference_timers(precision, steps, x0, ws):
+    """Compiled matmul and network references in both layouts: ``{name: thunk}``."""
+    out = {}
+    for kind, network in (("matmul", False), ("network", True)):
+        for layout, by_member in (("batched", False), ("members", True)):
+            c, _ = C.timed_compile(matmul_chain(precision, steps, network, by_member), x0, ws)
+            out[f"{kind}_{layout}"] = lambda c=c: c(x0, ws)
+    return out
+
+
+def best_of_layouts(t, prefix=""):
+    """The faster layout of each reference (a plain matmul of these shapes is the better one)."""
+    for kind in ("matmul", "network"):
+        runs = {lay: t[f"{prefix}{kind}_{lay}"]["min"] for lay in ("batched", "members")}
+        best = min(runs, key=runs.get)
+        t[f"{prefix}{kind}"] = {"min": runs[best], "layout": best}
 
 
 def child_main(a):
@@ -131,28 +160,27 @@ def child_main(a):
         x0 = jax.random.normal(xk, (members, pop * particles // members, sizes[0]), jnp.float32)
         ws = tuple(jax.random.normal(k, (members, i, o), jnp.float32) / np.sqrt(i)
                    for k, i, o in zip(wk, sizes[:-1], sizes[1:]))
-        c_mm, _ = C.timed_compile(matmul_chain(precision, horizon * its), x0, ws)
-        c_net, _ = C.timed_compile(matmul_chain(precision, horizon * its, network=True), x0, ws)
         timed = {
             "plan": lambda: c_plan(model, states[0], k_plan, init_mean),
             "relabel": lambda: c_rel(model, states, k_rel),
-            "matmul": lambda: c_mm(x0, ws),
-            "network": lambda: c_net(x0, ws),
+            **reference_timers(precision, horizon * its, x0, ws),
         }
         # relabel plans `chunk` states per vmapped call: its matmuls have chunk x the rows of a
         # plan's (and run faster), so it gets references of its own shapes.
         chunk = min(planner_cfg.relabel_chunk, n)
         if chunk > 1:
             x0_rel = jnp.tile(x0, (1, chunk, 1))
-            c_mm_rel, _ = C.timed_compile(matmul_chain(precision, horizon * its), x0_rel, ws)
-            c_net_rel, _ = C.timed_compile(matmul_chain(precision, horizon * its, network=True), x0_rel, ws)
-            timed["relabel_matmul"] = lambda: c_mm_rel(x0_rel, ws)
-            timed["relabel_network"] = lambda: c_net_rel(x0_rel, ws)
+            timed.update({f"relabel_{k}": f for k, f in
+                          reference_timers(precision, horizon * its, x0_rel, ws).items()})
         # Interleaved rounds, best of each: the ratios compare like with like on a noisy machine.
         t = C.time_interleaved(timed, rounds=a["reps"] if not heavy else a["heavy_rounds"],
                                budget_s=a["budget"])
+        best_of_layouts(t)
         if chunk == 1:
             t["relabel_matmul"], t["relabel_network"] = t["matmul"], t["network"]
+        else:
+            best_of_layouts(t, "relabel_")
+        r["matmul_layout"], r["network_layout"] = t["matmul"]["layout"], t["network"]["layout"]
         r["plan_s"], r["plan_reps"] = t["plan"]["min"], t["plan"]["n"]
         r["cem_iterations_run"] = its
         r["relabel_s"], r["relabel_reps"] = t["relabel"]["min"], t["relabel"]["n"]
@@ -229,7 +257,7 @@ COLUMNS = [
     "relabel_cem_iterations_mean", "macs_per_forward", "flop_per_plan", "plan_gflops", "relabel_gflops",
     "matmul_s", "matmul_gflops", "plan_over_matmul", "relabel_rows_per_member",
     "relabel_matmul_gflops", "relabel_over_matmul", "network_gflops", "network_over_matmul",
-    "relabel_network_over_matmul", "plan_mean_model_s", "plan_no_model_s",
+    "relabel_network_over_matmul", "matmul_layout", "network_layout", "plan_mean_model_s", "plan_no_model_s",
     "mean_abs_da_vs_f32_rel", "max_abs_da_vs_f32_rel", "plan_compile_s", "relabel_compile_s",
     "plan_reps", "relabel_reps", "peak_rss_mb",
 ]
@@ -319,8 +347,11 @@ def main(argv=None):
         "the ensemble matmuls (2 x pop x particles x horizon x CEM iterations run x sum(in x out)); the "
         "*matmul* reference is a jitted `lax.scan` of the same `[E, pop*P/E, in] @ [E, in, out]` chain, "
         "same precision settings (float32: Precision.HIGHEST; bfloat16: bf16 inputs, float32 "
-        "accumulation), in the same process; the *network* reference adds the biases and swish "
-        "between the layers (the forward pass alone: a bound for any planner on this network). "
+        "accumulation), in the same process, timed both batched over the members and member by member "
+        "(E separate `[pop*P/E, in] @ [in, out]` chains, the planner's layout); the faster layout is the "
+        "reference (*layout* column). The *network* reference adds the biases and swish "
+        "between the layers (the forward pass alone, best of the same two layouts: a bound for any "
+        "planner on this network). "
         "Relabel is compared with references of its own shapes: it plans `relabel_chunk` states per "
         "vmapped call, so its matmuls have `relabel_chunk` x the rows of a plan's (`rows/member`).",
         f"*Scaled*: pets/paper ran {args.heavy_iterations} CEM iteration(s) instead of the preset's; the "
@@ -336,6 +367,7 @@ def main(argv=None):
         ("plan_s", "plan s"), ("plan_s_scaled", "plan s (scaled)"), ("relabel_per_state_s", "relabel s/state"),
         ("relabel_per_state_s_scaled", "relabel s/state (scaled)"), ("plan_gflops", "plan GFLOP/s"),
         ("relabel_gflops", "relabel GFLOP/s"), ("matmul_gflops", "matmul GFLOP/s"),
+        ("matmul_layout", "matmul layout"),
         ("plan_over_matmul", "plan / matmul"), ("network_over_matmul", "network / matmul"),
         ("relabel_rows_per_member", "relabel rows/member"),
         ("relabel_matmul_gflops", "matmul GFLOP/s (relabel shapes)"),

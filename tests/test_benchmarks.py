@@ -75,6 +75,7 @@ def test_planner_quick(tmp_path):  # ~40 s on 2 shared cores
                      "relabel_gflops", "matmul_s", "matmul_gflops", "plan_over_matmul",
                      "macs_per_forward", "flop_per_plan", "cem_iterations_run", "peak_rss_mb"])
     for r in rows:
+        assert r["matmul_layout"] in ("batched", "members") and r["network_layout"] in ("batched", "members")
         da = float(r["mean_abs_da_vs_f32_rel"])
         assert math.isfinite(da) and da >= 0
         assert r["machine"] and r["jax"]

@@ -17,6 +17,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from fitjax import threefry
+
 # cost_fn(samples[N, H, A], key) -> costs[N]
 CostFn = Callable[[jax.Array, jax.Array], jax.Array]
 
@@ -67,7 +69,7 @@ def constrained_variance(mean, var, low, high):
 def sample_sequences(key, mean, var, low, high, population: int):
     """``population`` samples ``mean + sqrt(var') * truncnorm(-2, 2)`` inside the bounds."""
     std = jnp.sqrt(constrained_variance(mean, var, low, high))
-    noise = jax.random.truncated_normal(key, -2.0, 2.0, (population, *mean.shape), jnp.float32)
+    noise = threefry.truncated_normal(key, -2.0, 2.0, (population, *mean.shape))  # = jax.random's
     # Mathematically inside the bounds already; the clip only absorbs float rounding.
     return jnp.clip(mean + std * noise, low, high)
 

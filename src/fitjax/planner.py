@@ -36,7 +36,7 @@ class PlannerConfig:
     num_particles: int = 20
     cem: CEMConfig = CEMConfig()
     # States planned per vmapped chunk in ``relabel`` (``lax.map`` over chunks). On 2 CPU
-    # cores, a chunk of ~8000 particle rows (population x particles x chunk) was fastest:
+    # cores, chunks of 8000-16000 particle rows (population x particles x chunk) were fastest:
     # bigger vmaps overflow the caches (and wait for the slowest CEM early stop). The presets
     # set it per network (see ``fitjax.presets``).
     relabel_chunk: int = 4
@@ -101,13 +101,15 @@ def make_planner(env, config: PlannerConfig = PlannerConfig()) -> Planner:
             action, step_noise = inputs
             act = jnp.broadcast_to(action, (num_particles, *action.shape))
             nxt = model.predict(model.params, x, act, step_noise)
-            return nxt, nxt
+            return nxt, x
 
-        _, states = jax.lax.scan(step, particles, (actions, noise))  # [H, P, O]
-        # The costs of all steps are evaluated after the rollout, as one batch over every step
-        # (a running total in the scan carry is updated in place, which XLA:CPU does not
-        # vectorise; the benefit was not measured on its own).
-        before = jnp.concatenate([particles[None], states[:-1]], axis=0)
+        # The scan stacks each step's *incoming* state: stacking the new one made XLA:CPU
+        # compute it twice (once for the carry, once fused into the stacking), and a cpu-preset
+        # plan was ~3% slower. The costs of all steps are then evaluated after the rollout, as
+        # one batch (a running total in the carry is updated in place, which XLA:CPU emits as
+        # scalar code).
+        last, before = jax.lax.scan(step, particles, (actions, noise))  # [H, P, O]
+        states = jnp.concatenate([before[1:], last[None]], axis=0)
         acts = jnp.broadcast_to(actions[:, None, :], (horizon, num_particles, actions.shape[-1]))
         costs = jax.vmap(step_cost)(before, acts, states)  # [H, P]
         # Summed over steps and averaged over particles as a matrix-vector product, not a

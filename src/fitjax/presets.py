@@ -70,9 +70,9 @@ def get_preset(name: str, env_name: str) -> Preset:
         )
     hidden, decays, lr, population, elites = _PETS_TASK[env_name]
     cem = CEMConfig(population=population, elites=elites, iterations=5, alpha=0.1, epsilon=1e-3)
-    # relabel_chunk: states per vmapped chunk, so that a chunk propagates ~8000 particle rows
-    # (population x particles x chunk). pets on 2 CPU cores, ms per relabelled state:
-    # chunk 1: 327, 2: 330, 4: 375, 8: 432 (single jitted plans: 349); cpu: 140, 134, 120, 126.
+    # relabel_chunk: states per vmapped chunk (fastest per state on 2 CPU cores, with the
+    # ensemble evaluated member by member): pets, ms per relabelled state, chunk 1: 1423,
+    # 2: 1501, 4: 1560; cpu (16 states): chunk 1: 122, 2: 106, 4: 97, 8: 92, 16: 108.
     if name == "pets":
         ensemble = EnsembleConfig(num_members=5, hidden_sizes=hidden, weight_decays=decays,
                                   learning_rate=lr, epochs=5, batch_size=32)
@@ -97,7 +97,7 @@ def get_preset(name: str, env_name: str) -> Preset:
                                   else (1e-4, 2.5e-4, 5e-4),
                                   learning_rate=lr, epochs=5, batch_size=32, min_steps=2000)
         planner = PlannerConfig(
-            horizon=25, num_particles=5, shared_noise=True,
+            horizon=25, num_particles=5, shared_noise=True, relabel_chunk=8,
             cem=CEMConfig(population=population, elites=elites, iterations=3, alpha=0.1,
                           epsilon=1e-3),
         )

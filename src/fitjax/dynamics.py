@@ -12,7 +12,9 @@ plus per-layer L2 decay and the bound penalty.  The data live in a fixed-capacit
 recompiles as the buffer fills.
 
 For the planner, :func:`make_ensemble` returns ``dynamics_model(state) -> DynamicsModel``
-whose ``predict`` implements TS-inf: particle ``p`` is bound to member ``p % E``.
+whose ``predict`` implements TS-inf: particle ``p`` is bound to member ``p % E``; there the
+members are evaluated one after the other (2-D matmuls, each member's weights sliced out once),
+which keeps a member's activations in cache between its layers on CPU.
 
 Deviations from PETS, all small: the learned log-variance bounds are shared by the members
 (as in PETS, shape ``[O]``) rather than stacked per member; the standardisation floor is

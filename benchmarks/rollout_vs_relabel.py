@@ -8,7 +8,7 @@ subprocess (so its peak RSS is its own):
 2. PETS rollout of one episode (``planner.mpc_episode``: CEM planning at every step, serially);
 3. FIT relabelling of the learner episode's visited states in one batched ``planner.relabel``;
    also one ``planner.plan`` (per-state cost of planning one state on its own);
-4. a whole FIT iteration (``fitjax.fit.make_fit``, ``eval_supervisor_every=0``: FIT's own cost)
+4. a whole FIT iteration (``fitjax.fit.make_fit``, no evaluation episodes: FIT's own cost)
    and a whole PETS iteration (``fitjax.pets.make_pets``), both jitted, model training included.
 
 Compile time (``jax.jit(f).lower(...).compile()``) is reported separately from steady state
@@ -91,7 +91,8 @@ def _run_config(a, env):
     ensemble = dataclasses.replace(preset.ensemble, precision=a["precision"])
     overrides = (("horizon", a["horizon"]),) if a["horizon"] else ()
     return make_config(env=a["task"], preset=a["preset"], algo="fit", learner="linear",
-                       iterations=a["iterations"], ensemble=ensemble, eval_supervisor_every=0,
+                       iterations=a["iterations"], ensemble=ensemble, eval_every=0,
+                       eval_supervisor_every=0,
                        env_overrides=overrides)
 
 
@@ -142,7 +143,8 @@ def child_case(a):
     if fit_state.transitions.data["obs"].shape[0] == capacity:
         # Same supervisor start as PETS's own init (one random rollout, first fit): reuse it.
         pets_state = PetsState(key=fit_state.key, iteration=jnp.zeros((), jnp.int32),
-                               ensemble=fit_state.ensemble, transitions=fit_state.transitions)
+                               ensemble=fit_state.ensemble, transitions=fit_state.transitions,
+                               eval_key=fit_state.eval_key)
     else:
         pets_state = jax.jit(pets_init)(key)
     c_pets, out["pets_step_compile_s"] = C.timed_compile(jax.jit(pets_step), pets_state)

@@ -94,6 +94,13 @@ class MjxEnv:
     name: str = "base"
     xml_file: str = ""
     config_class: type[EnvConfig] = EnvConfig
+    # Observation dims that never change within an episode (e.g. Reacher's goal). The planner
+    # scores every predicted state with these dims taken from the state it plans from, so a
+    # learned model's drift in them cannot change the cost (the original PETS cost uses the
+    # goal given at reset, never a predicted one).
+    episode_constant_dims: tuple[int, ...] = ()
+    # An episode whose final ``goal_distance`` is below this many metres solved the task.
+    success_radius: float = 0.05
 
     def __init__(self, config: EnvConfig | None = None):
         self.config = config if config is not None else self.config_class()
@@ -216,7 +223,8 @@ class MjxEnv:
         raise NotImplementedError
 
     def cost(self, obs: jax.Array, action: jax.Array, next_obs: jax.Array) -> jax.Array:
-        """The planner's per-step cost from observations only (no ``mjx.Data``)."""
+        """The planner's per-step cost from observations only (no ``mjx.Data``); the planner
+        passes predicted states whose ``episode_constant_dims`` hold the root's values."""
         raise NotImplementedError
 
     def goal_distance(self, obs: jax.Array) -> jax.Array:

@@ -94,6 +94,7 @@ class Reacher(MjxEnv):
     xml_file = "reacher.xml"
     config_class = ReacherConfig
     shoulder_pos = (0.0, -0.188, 0.0)
+    episode_constant_dims = (7, 8, 9)  # the goal, fixed at reset
 
     def __init__(self, config: ReacherConfig | None = None):
         super().__init__(config)

@@ -68,8 +68,16 @@ def test_train_resume_equivalence_and_outputs(tmp_path, capsys):
                 assert rb.get(key) is None
             else:
                 np.testing.assert_allclose(ra[key], rb[key], rtol=1e-5, atol=1e-4)
-    for name in ("config.json", "versions.json", "returns.png"):
+    for name in ("config.json", "versions.json", "returns.png", "summary.json"):
         assert os.path.exists(os.path.join(full, name))
+    with open(os.path.join(full, "summary.json")) as f:
+        summary = json.load(f)
+    assert summary["finished"] and summary["iterations_completed"] == 4 and summary["seed"] == 3
+    # the final values are the evaluation after the last iteration (learner and supervisor)
+    assert summary["final"]["learner"]["iteration"] == 4 == summary["final"]["supervisor"]["iteration"]
+    np.testing.assert_allclose(summary["final"]["learner"]["return_mean"], a[-1]["learner_return"])
+    assert summary["final"]["learner"]["episodes"] == 5
+    assert not any(str(v).startswith("/") for v in summary.values())
     with open(os.path.join(full, "versions.json")) as f:
         assert "jax" in json.load(f)
 
@@ -154,3 +162,243 @@ def test_plot_axis_ignores_rare_blowups():
     assert floor is not None and -4000.0 < floor < -150.0
     assert robust_lower_limit([-60.0 + i for i in range(30)]) is None  # nothing far out
     assert robust_lower_limit([-1.0, -4000.0]) is None  # too few points to judge
+
+
+def _help_blocks(text):
+    """``{option: its help, whitespace-normalised}`` from ``format_help()``'s options section."""
+    blocks, current = {}, None
+    for line in text.split("options:", 1)[1].splitlines():
+        if line.startswith("  -"):
+            current = line.split()[0].rstrip(",")
+            blocks[current] = line
+        elif current and line.strip():
+            blocks[current] += " " + line
+    return {k: " ".join(v.split()) for k, v in blocks.items()}
+
+
+def test_help_states_each_default_once_and_correctly():
+    parser = cli.build_parser()
+    text = parser.format_help()
+    assert "(default: None)" not in text and "(default: False)" not in text
+    blocks = _help_blocks(text)
+    for action in parser._actions:
+        if not action.option_strings or action.nargs == 0:
+            continue
+        block = blocks[action.option_strings[0]]
+        assert block.lower().count("default") == 1, block  # said once, and said
+        if action.default is not None:
+            assert f"(default: {action.default})" in block, block
+    for flag in ("--resume", "--regret", "--no-plot", "--quiet"):
+        assert "default" not in blocks[flag], blocks[flag]
+
+
+def _git(cwd, *argv):
+    import subprocess
+
+    return subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *argv], cwd=cwd,
+                          check=True, capture_output=True, text=True).stdout.strip()
+
+
+def test_versions_record_the_git_commit_and_never_fail(tmp_path, monkeypatch):
+    import shutil
+    import subprocess
+
+    got = runs.versions()
+    assert "jax" in got and got["fitjax-tree"] in ("clean", "dirty", "unknown")
+    if shutil.which("git") is None:
+        pytest.skip("git is not installed")
+    here = subprocess.run(["git", "-C", os.path.dirname(runs.__file__), "rev-parse", "HEAD"],
+                          capture_output=True, text=True)
+    if here.returncode == 0:
+        assert got["fitjax-commit"] == here.stdout.strip()
+
+    pkg = tmp_path / "repo" / "fitjax"
+    pkg.mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    _git(pkg, "init", "-q")
+    _git(pkg, "add", "__init__.py")
+    _git(pkg, "commit", "-q", "-m", "x")
+    sha = _git(pkg, "rev-parse", "HEAD")
+    assert runs.git_state(str(pkg)) == {"fitjax-commit": sha, "fitjax-tree": "clean"}
+    (pkg / "__init__.py").write_text("x = 1\n")
+    assert runs.git_state(str(pkg)) == {"fitjax-commit": sha, "fitjax-tree": "dirty"}
+
+    unknown = {"fitjax-commit": "unknown", "fitjax-tree": "unknown"}
+    plain = tmp_path / "plain"  # not a checkout
+    plain.mkdir()
+    (plain / "__init__.py").write_text("")
+    assert runs.git_state(str(plain)) == unknown
+    inside = pkg.parent / "venv" / "fitjax"  # an installed copy, untracked, inside a checkout
+    inside.mkdir(parents=True)
+    (inside / "__init__.py").write_text("")
+    assert runs.git_state(str(inside)) == unknown
+    monkeypatch.setenv("PATH", str(tmp_path / "no-bin"))  # git missing
+    assert runs.git_state(str(pkg)) == unknown
+    assert runs.versions()["fitjax-commit"] == "unknown"
+
+
+def test_resume_and_evaluation_fall_back_past_a_corrupt_newest_checkpoint(tmp_path, capsys):
+    from fitjax import checkpoint
+
+    out = str(tmp_path / "run")
+    args = SMALL + ["--iterations", "4", "--checkpoint-every", "1", "--seed", "1", "--no-plot",
+                    "--out", out]
+    assert cli.main(args + ["--stop-after", "3"]) == 0
+    ckpt = os.path.join(out, "checkpoints")
+    assert checkpoint.all_steps(ckpt) == [1, 2, 3]
+    before = runs.read_metrics(out)
+    for root, _, files in os.walk(os.path.join(ckpt, "3")):  # a write cut off halfway
+        for name in files:
+            path = os.path.join(root, name)
+            with open(path, "r+b") as f:
+                f.truncate(os.path.getsize(path) // 2)
+    capsys.readouterr()
+
+    # evaluation tools read the newest checkpoint that restores, and change nothing
+    cfg, env, state, step = runs.restore_run(out)
+    assert step == 2
+    err = capsys.readouterr().err
+    assert "skipped the newest checkpoint (3)" in err and "used checkpoint 2" in err
+    assert checkpoint.all_steps(ckpt) == [1, 2, 3]
+
+    # resuming continues from checkpoint 2, sets 3 aside, and reruns iteration 3 identically
+    assert cli.main(args + ["--resume"]) == 0
+    err = capsys.readouterr().err
+    assert "skipped the newest checkpoint (3)" in err and "cannot be restored" in err
+    assert "Traceback" not in err
+    assert os.path.isdir(os.path.join(ckpt + "-unreadable", "3"))
+    assert checkpoint.latest_step(ckpt) == 4
+    after = runs.read_metrics(out)
+    assert [r["iteration"] for r in after] == [1, 2, 3, 4]
+    for old, new in zip(before, after[:3]):
+        for key, value in old.items():
+            if key != "seconds" and isinstance(value, float):
+                np.testing.assert_allclose(new[key], value, rtol=1e-5, atol=1e-5, err_msg=key)
+
+
+# ----------------------------------------------------------------------------- extending runs
+# One seed, different --iterations: the same iterations (capacity-independent random draws),
+# so a finished run extended with --resume --iterations N equals a run started with N.
+
+EXTEND = SMALL + ["--eval-supervisor-every", "2", "--checkpoint-every", "2", "--seed", "3",
+                  "--no-plot"]
+_EXTEND_RUNS = {}
+
+
+def _extend_args(algo, learner):
+    return EXTEND + ["--algo", algo, "--learner", learner]
+
+
+def _extend_runs(tmp_path_factory, algo, learner):
+    """Run folders ``short`` (4 iterations), ``extended`` (short, resumed with --iterations 8)
+    and ``long`` (8 iterations), built once per module."""
+    import shutil
+
+    if (algo, learner) not in _EXTEND_RUNS:
+        d = tmp_path_factory.mktemp(f"extend-{algo}-{learner}")
+        short, extended, long = (str(d / n) for n in ("short", "extended", "long"))
+        args = _extend_args(algo, learner)
+        assert cli.main(args + ["--iterations", "4", "--out", short]) == 0
+        shutil.copytree(short, extended)
+        assert cli.main(args + ["--iterations", "8", "--out", extended, "--resume"]) == 0
+        assert cli.main(args + ["--iterations", "8", "--out", long]) == 0
+        _EXTEND_RUNS[algo, learner] = {"short": short, "extended": extended, "long": long}
+    return _EXTEND_RUNS[algo, learner]
+
+
+def _assert_same_metrics(rows_a, rows_b):
+    assert [r["iteration"] for r in rows_a] == [r["iteration"] for r in rows_b]
+    for ra, rb in zip(rows_a, rows_b):
+        assert set(ra) == set(rb)
+        for key, value in ra.items():
+            where = f"iteration {ra['iteration']}: {key}"
+            if key == "seconds":
+                continue
+            if value is None or rb[key] is None:
+                assert value is None and rb[key] is None, where
+            elif isinstance(value, (bool, int, str)):
+                assert value == rb[key], where
+            else:
+                np.testing.assert_allclose(np.asarray(rb[key], float), np.asarray(value, float),
+                                           rtol=1e-5, atol=1e-5, err_msg=where)
+
+
+ALGOS = [("fit", "linear"), ("fit", "mlp"), ("pets", "linear")]
+
+
+@pytest.mark.parametrize("algo, learner", ALGOS, ids=["fit-linear", "fit-mlp", "pets"])
+def test_runs_of_different_lengths_agree_on_their_common_iterations(tmp_path_factory, algo,
+                                                                     learner):
+    r = _extend_runs(tmp_path_factory, algo, learner)
+    short, long = runs.read_metrics(r["short"]), runs.read_metrics(r["long"])
+    assert len(short) == 4 and len(long) == 8
+    _assert_same_metrics(short, long[:4])
+
+
+@pytest.mark.parametrize("algo, learner", ALGOS, ids=["fit-linear", "fit-mlp", "pets"])
+def test_extending_a_finished_run_equals_a_longer_run(tmp_path_factory, capsys, algo, learner):
+    r = _extend_runs(tmp_path_factory, algo, learner)
+    _assert_same_metrics(runs.read_metrics(r["extended"]), runs.read_metrics(r["long"]))
+    with open(os.path.join(r["extended"], "config.json")) as f:
+        saved = json.load(f)
+    assert saved["config"]["iterations"] == 8 and saved["extended_from"] == [4]
+    with open(os.path.join(r["extended"], "summary.json")) as f:
+        summary = json.load(f)
+    assert summary["iterations"] == 8 == summary["iterations_completed"] and summary["finished"]
+    # the extended run's checkpoints restore with its new config, like the longer run's
+    _, _, state, step = runs.restore_run(r["extended"])
+    _, _, state_long, step_long = runs.restore_run(r["long"])
+    assert step == step_long == 8
+    for a, b in zip(jax_leaves(state), jax_leaves(state_long)):
+        assert a.shape == b.shape
+        np.testing.assert_allclose(a.astype(float), b.astype(float), rtol=1e-4, atol=1e-4)
+
+
+def jax_leaves(tree):
+    import jax
+
+    return [np.asarray(x) for x in jax.tree.leaves(tree)]
+
+
+def test_extension_refuses_to_shrink_and_falls_back_past_a_corrupt_checkpoint(
+        tmp_path, tmp_path_factory, capsys):
+    """An unfinished run extended from iteration 2; its first checkpoint after the extension is
+    corrupt, so restoring falls back to the one from before the extension (other shapes) and
+    grows it. The result still equals a run started with 8 iterations."""
+    import jax
+
+    from fitjax import checkpoint
+
+    out = str(tmp_path / "run")
+    ckpt = os.path.join(out, "checkpoints")
+    args = _extend_args("fit", "linear") + ["--out", out]
+    assert cli.main(args + ["--iterations", "4", "--stop-after", "2"]) == 0
+    capsys.readouterr()
+    assert cli.main(args + ["--iterations", "3", "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "cannot shrink to 3" in err and "--stop-after 1" in err and "Traceback" not in err
+    assert cli.main(args + ["--iterations", "2", "--resume"]) == 2
+    assert "completed 2 iterations already" in capsys.readouterr().err
+    with open(os.path.join(out, "config.json")) as f:
+        assert json.load(f)["config"]["iterations"] == 4  # refusals change nothing
+
+    assert cli.main(args + ["--iterations", "8", "--resume", "--stop-after", "1"]) == 0
+    assert "extended the run from 4 to 8 iterations" in capsys.readouterr().out
+    assert checkpoint.all_steps(ckpt) == [2, 3]
+    for root, _, files in os.walk(os.path.join(ckpt, "3")):  # a write cut off halfway
+        for name in files:
+            path = os.path.join(root, name)
+            with open(path, "r+b") as f:
+                f.truncate(os.path.getsize(path) // 2)
+    cfg, _, state, step = runs.restore_run(out)
+    assert step == 2 and cfg.iterations == 8
+    assert "skipped the newest checkpoint (3)" in capsys.readouterr().err
+    assert jax.tree.leaves(state.learner_history)[0].shape[0] == 8  # grown to the new config
+    assert state.dagger.capacity == 8 * 12 and int(state.dagger.size) == 2 * 12
+
+    assert cli.main(args + ["--iterations", "8", "--resume"]) == 0
+    assert "used checkpoint 2" in capsys.readouterr().err
+    with open(os.path.join(out, "config.json")) as f:
+        assert json.load(f)["extended_from"] == [4]  # resuming at 8 is no new extension
+    long = _extend_runs(tmp_path_factory, "fit", "linear")["long"]
+    _assert_same_metrics(runs.read_metrics(out), runs.read_metrics(long))

@@ -347,3 +347,32 @@ def test_bad_config_raises():
     # PETS Pusher / Cartpole layouts validate
     EnsembleConfig(hidden_sizes=(200,) * 3, weight_decays=(2.5e-4, 5e-4, 5e-4, 7.5e-4))
     EnsembleConfig(hidden_sizes=(500,) * 3, weight_decays=(1e-4, 2.5e-4, 2.5e-4, 5e-4))
+
+
+def test_training_does_not_depend_on_the_buffer_capacity():
+    """The holdout split, bootstrap and epoch shuffles are drawn per row, so the same rows
+    train the same ensemble in a buffer of any capacity (a run extended to more iterations
+    continues as if it had been sized for them)."""
+    from fitjax.dynamics import _masked_permutation
+
+    key = jax.random.key(4)
+    valid = jnp.broadcast_to(jnp.arange(300) < 120, (3, 300))
+    perm_short = _masked_permutation(key, valid[:, :150])
+    perm_long = _masked_permutation(key, valid)
+    np.testing.assert_array_equal(perm_short[:, :120], perm_long[:, :120])
+    assert sorted(np.asarray(perm_long[0, :120]).tolist()) == list(range(120))
+
+    cfg = dataclasses.replace(SMALL, epochs=3, min_steps=40, holdout_fraction=0.2)
+    ens = make_ensemble(cfg, 1, 1)
+    data = make_data(300, seed=5)
+    state0 = ens.init(jax.random.key(0))
+    results = [ens.train(state0, make_buffer(data, capacity=cap), jax.random.key(9))
+               for cap in (300, 330, 1000)]
+    (s_ref, m_ref), others = results[0], results[1:]
+    for s, m in others:
+        for a, b in zip(jax.tree.leaves(s_ref.params), jax.tree.leaves(s.params)):
+            np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+        for k in ("loss", "epoch_losses", "train_mse", "val_mse"):
+            np.testing.assert_allclose(m_ref[k], m[k], rtol=1e-5, atol=1e-6, err_msg=k)
+        for k in ("num_train", "num_holdout", "num_steps"):
+            assert int(m_ref[k]) == int(m[k]), k

@@ -25,7 +25,8 @@ def short_env():
 
 def _config(**kw):
     kw.setdefault("eval_supervisor_every", 0)
-    return make_config(env="cartpole", preset="smoke", learner="linear", iterations=3, **kw)
+    kw.setdefault("iterations", 3)
+    return make_config(env="cartpole", preset="smoke", learner="linear", **kw)
 
 
 @pytest.fixture(scope="module")
@@ -77,16 +78,62 @@ def test_scan_equals_repeated_steps(fit_run):
 def test_regret_of_a_fit_run(short_env, fit_run):
     from fitjax.fit_regret import compute_regret
 
-    r = compute_regret(fit_run["cfg"], short_env, fit_run["state"], jax.random.PRNGKey(0))
-    assert r["iterations"] == 3 and len(r["regret"]) == 3
-    gaps = np.asarray(r["loss_theta_i"]) - np.asarray(r["loss_theta_star"])
-    np.testing.assert_allclose(r["regret"], np.cumsum(gaps), rtol=1e-5, atol=1e-5)
-    # theta* is the hindsight minimiser of the summed losses
-    assert sum(r["loss_theta_star"]) <= sum(r["loss_theta_i"]) + 1e-5
+    state = fit_run["state"]
+    r = compute_regret(fit_run["cfg"], short_env, state, jax.random.PRNGKey(0))
+    assert r["iterations"] == 3 and r["n"] == [1, 2, 3] and len(r["regret"]) == 3
+    # Regret_n = sum_{i<=n} l_i(theta_i) - min_theta sum_{i<=n} l_i(theta)
+    np.testing.assert_allclose(r["regret"], np.cumsum(r["loss_theta_i"]) - r["hindsight_loss"],
+                               rtol=1e-5, atol=1e-5)
+    # psi_N is the supervisor that labelled S_N, with the same keys: f_N is exactly 0, while
+    # psi_N labelling the same states with other keys is not (CEM and TS-inf are random)
+    assert r["supervisor_convergence"][-1] == 0.0
+    assert np.all(np.asarray(r["label_noise_floor"]) > 0)
     assert np.all(np.isfinite(r["supervisor_convergence"]))
-    assert len(r["theorem1_bound"]) == 3
+    assert "applicable" in r["theorem1"] and r["theorem1"]["reason"]
+    # the labeller is the ensemble before the last retrain, not the retrained one
+    assert not np.allclose(jax.tree.leaves(state.labeller.params)[0],
+                           jax.tree.leaves(state.ensemble.params)[0])
     with pytest.raises(ValueError, match="at least 2"):
         compute_regret(fit_run["cfg"], short_env, fit_run["s0"], jax.random.PRNGKey(0))
+
+
+def test_evaluation_protocol(short_env):
+    """theta_{i+1} every eval_every iterations and psi_{i+1} every eval_supervisor_every (and
+    both after the last), on episodes fixed per run: the same for FIT and PETS of one seed."""
+    from fitjax import evaluation
+
+    cfg = _config(iterations=3, eval_every=2, eval_episodes=4, eval_supervisor_every=2,
+                  eval_supervisor_episodes=2)
+    init, step = make_fit(cfg, short_env)
+    step_jit = jax.jit(step)
+    s0 = jax.jit(init)(jax.random.PRNGKey(4))
+    s, rows = s0, []
+    for _ in range(3):
+        s, m = step_jit(s)
+        rows.append(jax.device_get(m))
+    due = [np.isfinite(float(m["learner_return"])) for m in rows]
+    assert due == [False, True, True]  # iteration 2, then the last
+    assert [np.isfinite(float(m["supervisor_return"])) for m in rows] == [False, True, True]
+    assert all(np.isfinite(float(m["collection_return"])) for m in rows)
+    m = rows[1]
+    assert m["learner_episode_returns"].shape == (4,) and m["supervisor_episode_returns"].shape == (2,)
+    np.testing.assert_allclose(m["learner_return"], np.mean(m["learner_episode_returns"]), rtol=1e-6)
+    assert 0.0 <= float(m["learner_success_rate"]) <= 1.0 and float(m["learner_final_distance"]) >= 0
+    np.testing.assert_array_equal(s.eval_key, s0.eval_key)  # one set of episodes per run
+    # the learner's episodes are the ones its evaluation reports
+    learner = make_learner_for(cfg, short_env)
+    traj = evaluation.policy_episodes(short_env, learner.act, s.learner.params,
+                                      evaluation.reset_keys(s.eval_key, 4), jax.random.PRNGKey(0))
+    np.testing.assert_allclose(traj.returns, rows[2]["learner_episode_returns"], rtol=1e-5)
+    pets_init, _ = make_pets(dataclasses.replace(cfg, algo="pets"), short_env)
+    np.testing.assert_array_equal(jax.jit(pets_init)(jax.random.PRNGKey(4)).eval_key, s0.eval_key)
+
+
+def make_learner_for(cfg, env):
+    from fitjax.learners import make_learner
+
+    return make_learner(cfg.learner, env.observation_size, env.action_size, env.action_low,
+                        env.action_high)
 
 
 def test_vmap_over_seeds(short_env):
@@ -115,9 +162,13 @@ def test_pets_iteration(short_env):
     cfg = make_config(env="cartpole", preset="smoke", algo="pets", iterations=2)
     init, step = make_pets(cfg, short_env)
     s = jax.jit(init)(jax.random.PRNGKey(5))
-    s, m = jax.jit(step)(s)
+    step_jit = jax.jit(step)
+    s, m = step_jit(s)
     assert int(m["model_size"]) == 2 * HORIZON
-    assert np.isfinite(float(m["pets_return"]))
+    assert np.isfinite(float(m["collection_return"]))
+    assert np.isnan(float(m["pets_return"]))  # evaluated every 10 and after the last (2)
+    s, m = step_jit(s)
+    assert np.isfinite(float(m["pets_return"])) and m["pets_episode_returns"].shape == (3,)
 
 
 def test_several_random_start_rollouts(short_env):
@@ -147,6 +198,11 @@ def test_bad_configs_are_clear():
         make_config(env="reacher", preset="smoke", beta=2.0)
     with pytest.raises(ValueError, match="random_rollouts must be >= 1"):
         make_config(env="reacher", preset="smoke", random_rollouts=0)
+    with pytest.raises(ValueError, match="eval_supervisor_episodes must be >= 1"):
+        make_config(env="reacher", preset="smoke", eval_supervisor_episodes=0)
+    with pytest.raises(ValueError, match="eval_every must be >= 0"):
+        make_config(env="reacher", preset="smoke", eval_every=-1)
+    make_config(env="reacher", preset="smoke", eval_every=0, eval_episodes=0)  # never evaluated
 
 
 def test_learner_improves_from_random_start():
@@ -167,3 +223,50 @@ def test_learner_improves_from_random_start():
     # measured: random start about -500, learner about -50 after 5-6 iterations
     assert learner[-2:].mean() > 0.5 * random_start, (learner, random_start)
     assert learner[-1] > 0.25 * random_start, (learner, random_start)
+
+
+def _assert_trees_close(a, b, what):
+    for (path, x), y in zip(jax.tree_util.tree_leaves_with_path(a), jax.tree.leaves(b)):
+        x, y = np.asarray(x), np.asarray(y)
+        name = f"{what}{jax.tree_util.keystr(path)}"
+        assert x.shape == y.shape and x.dtype == y.dtype, name
+        if np.issubdtype(x.dtype, np.floating):
+            np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-5, err_msg=name)
+        else:
+            np.testing.assert_array_equal(x, y, err_msg=name)
+
+
+@pytest.mark.parametrize("algo", ["fit", "pets"])
+def test_grown_state_continues_like_a_longer_run(short_env, algo):
+    """A 2-iteration run grown to 4 iterations (fitjax.extend) equals a 4-iteration run: the
+    same seed gives the same iterations whatever the run was sized for."""
+    from fitjax.extend import grow_state, state_shapes
+
+    make = make_fit if algo == "fit" else make_pets
+    short_cfg, long_cfg = _config(algo=algo, iterations=2), _config(algo=algo, iterations=4)
+    (init_s, step_s), (init_l, step_l) = make(short_cfg, short_env), make(long_cfg, short_env)
+    key = jax.random.PRNGKey(5)
+    short, long = jax.jit(init_s)(key), jax.jit(init_l)(key)
+    step_s, step_l = jax.jit(step_s), jax.jit(step_l)
+    for _ in range(2):
+        short, m_short = step_s(short)
+        long, m_long = step_l(long)
+        _assert_trees_close(m_short, m_long, "metrics")  # capacity-independent iterations
+    grown = grow_state(short, long_cfg, short_env)
+    _assert_trees_close(grown, long, "state")
+    assert jax.tree.structure(grown) == jax.tree.structure(state_shapes(long_cfg, short_env))
+    for _ in range(2):
+        grown, m_grown = step_l(grown)
+        long, m_long = step_l(long)
+        _assert_trees_close(m_grown, m_long, "metrics")
+    _assert_trees_close(grown, long, "state")
+    assert step_l._cache_size() == 1  # the grown state has exactly the longer run's shapes
+    assert grow_state(long, long_cfg, short_env) is long  # nothing to grow
+    with pytest.raises(ValueError, match="cannot shrink"):
+        grow_state(long, short_cfg, short_env)
+    other = (dataclasses.replace(long_cfg, learner=dataclasses.replace(long_cfg.learner, kind="mlp"))
+             if algo == "fit" else
+             dataclasses.replace(long_cfg, ensemble=dataclasses.replace(long_cfg.ensemble,
+                                                                        hidden_sizes=(8, 8))))
+    with pytest.raises(ValueError, match="more than its iteration count"):
+        grow_state(short, other, short_env)

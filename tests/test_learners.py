@@ -191,3 +191,25 @@ def test_mlp_fitted_on_one_repeated_state_stays_constant():
     at_data = learner.apply(s.params, state)
     moved = learner.apply(s.params, state + jnp.array([0.1, -0.1, 0.1, 2.0, 3.0, -1.0]))
     np.testing.assert_allclose(np.asarray(moved), np.asarray(at_data), atol=1e-6)
+
+
+def test_mlp_fit_does_not_depend_on_the_buffer_capacity():
+    """Shuffles are drawn per row and the batch size is the config's, even for a buffer
+    smaller than one batch: a grown aggregate fits exactly as a larger one would."""
+    low, high = np.array([-2.0, -1.0], np.float32), np.array([2.0, 3.0], np.float32)
+    config = LearnerConfig(kind="mlp", epochs=4, batch_size=64)
+    learner = make_learner(config, 3, 2, low, high)
+    obs, label = _tanh_task(40, np.random.default_rng(5), low, high)
+    state0 = learner.init(jax.random.PRNGKey(0))
+    fits = [jax.jit(learner.fit)(state0, _buffer(cap, obs, label), jax.random.PRNGKey(3))
+            for cap in (48, 200)]  # one batch (48 < 64) / several
+    (ref, m_ref), (other, m_other) = fits
+    for a, b in zip(jax.tree.leaves(ref.params), jax.tree.leaves(other.params)):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(m_ref["train_loss"], m_other["train_loss"], rtol=1e-5)
+    # with more rows than a batch, the order of the batches is the same for both capacities
+    obs2, label2 = _tanh_task(100, np.random.default_rng(6), low, high)
+    a, _ = jax.jit(learner.fit)(state0, _buffer(130, obs2, label2), jax.random.PRNGKey(3))
+    b, _ = jax.jit(learner.fit)(state0, _buffer(512, obs2, label2), jax.random.PRNGKey(3))
+    for x, y in zip(jax.tree.leaves(a.params), jax.tree.leaves(b.params)):
+        np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)

@@ -127,6 +127,29 @@ def test_relabel_equals_plan_with_shared_noise():
                                _plan_each(planner, linear_model(), states, key), atol=1e-5)
 
 
+def test_relabel_keyed_is_relabel_with_its_split_keys(toy):
+    _, planner = toy
+    states = jax.random.normal(jax.random.key(2), (5, 2))
+    key = jax.random.key(13)
+    keys = jax.random.split(key, 5)
+    keyed = planner.relabel_keyed(linear_model(), states, keys)
+    np.testing.assert_array_equal(keyed, planner.relabel(linear_model(), states, key))
+    # a state's label depends on its own key only (common random numbers across batches)
+    np.testing.assert_allclose(planner.relabel_keyed(linear_model(), states[3:], keys[3:]),
+                               keyed[3:], atol=1e-6)
+    with pytest.raises(ValueError, match="5 states but 4 keys"):
+        planner.relabel_keyed(linear_model(), states, keys[:4])
+
+
+def test_mpc_episode_from_a_given_reset_key(toy):
+    env, planner = toy
+    model = linear_model(noise=0.0)
+    a = planner.mpc_episode(model, jax.random.key(1), jax.random.key(7))
+    b = planner.mpc_episode(model, jax.random.key(2), jax.random.key(7))
+    np.testing.assert_array_equal(a.obs[0], b.obs[0])  # same start, whatever the plan key
+    np.testing.assert_array_equal(a.obs[0], env.reset(jax.random.key(7)).obs)
+
+
 def test_relabel_does_not_retrace(toy):
     _, planner = toy
     states = jax.random.normal(jax.random.key(0), (5, 2))
@@ -192,6 +215,37 @@ def test_perfect_model_matches_env_step(reacher):
     pred, want = both(jax.random.key(0))
     np.testing.assert_allclose(pred, want, atol=1e-5)
     assert not np.allclose(want[0], want[1])
+
+
+def test_planner_scores_the_goal_it_was_given_not_a_predicted_one(reacher):
+    """A model that moves the predicted goal onto the end effector cannot make a sequence look
+    free: the cost compares the arm with the root observation's goal at every step (PETS)."""
+    from fitjax.dynamics import DynamicsModel
+
+    assert reacher.episode_constant_dims == (7, 8, 9)
+
+    def goal_to_arm(params, obs, act, key):  # the arm stays put, the "goal" jumps onto it
+        del params, act, key
+        return obs.at[:, 7:10].set(reacher.ee_position(obs))
+
+    def honest(params, obs, act, key):  # the same arm, the goal where it was
+        del params, act, key
+        return obs
+
+    cfg = PlannerConfig(horizon=4, num_particles=2, cem=CEMConfig(population=8, elites=2,
+                                                                  iterations=1))
+    planner = make_planner(reacher, cfg)
+    obs = reacher.reset(jax.random.key(3)).obs
+    seqs = 0.5 * jax.random.normal(jax.random.key(4), (3, cfg.horizon, reacher.action_size))
+    cheating = planner.score(DynamicsModel(predict=goal_to_arm, params=()), obs, seqs,
+                             jax.random.key(0))
+    truthful = planner.score(DynamicsModel(predict=honest, params=()), obs, seqs,
+                             jax.random.key(0))
+    dist2 = float(jnp.sum(jnp.square(reacher.ee_position(obs) - obs[7:10])))
+    want = cfg.horizon * dist2 + 0.01 * jnp.sum(jnp.square(seqs), axis=(1, 2))
+    np.testing.assert_allclose(cheating, truthful, rtol=1e-6)
+    np.testing.assert_allclose(cheating, want, rtol=1e-5)
+    assert dist2 > 0.01  # the goal is far enough that a ~0 cost would be a cheat
 
 
 @pytest.mark.slow  # ~3-4 min on 2 CPU cores: MJX Reacher inside CEM compiles for 1-2.5 min

@@ -293,3 +293,81 @@ def test_constants_bound_and_convergence_formulas():
     np.testing.assert_allclose(R.supervisor_convergence(labels_i, labels_final, m), [5.0, 1.0])
     np.testing.assert_allclose(R.empirical_regret([3.0, 2.0, 1.0], [1.0, 1.0, 1.0]),
                                [2.0, 3.0, 3.0])
+
+
+# ---------------------------------------------------------------------- regret at every horizon
+def _lstsq_first_n(states, labels, mask, n):
+    """min_theta sum_{i<=n} l_i(theta) by weighted lstsq (float64), and its value."""
+    x = np.concatenate([states[:n], np.ones(states[:n].shape[:-1] + (1,))], -1)
+    w = mask[:n] / mask[:n].sum(1, keepdims=True)
+    sw = np.sqrt(w).reshape(-1, 1)
+    theta = np.linalg.lstsq(sw * x.reshape(-1, x.shape[-1]),
+                            sw * labels[:n].reshape(-1, labels.shape[-1]), rcond=None)[0]
+    resid = np.sum((x @ theta - labels[:n]) ** 2, -1)
+    return theta, float(np.sum(w * resid))
+
+
+def test_running_hindsight_is_the_minimiser_of_the_first_n_losses():
+    rng = np.random.default_rng(3)
+    n_it, t = 12, 20
+    states = rng.normal(size=(n_it, t, O))
+    states[:, :, 2] = rng.normal(size=(n_it, 1))  # a column constant within each iteration
+    mask = np.ones((n_it, t))
+    mask[::3, -5:] = 0
+    labels = rng.normal(size=(n_it, t, A))
+    thetas = R.running_hindsight_linear(states, labels, mask)
+    for n in (1, 2, 5, 12):
+        _, best = _lstsq_first_n(states, labels, mask, n)
+        theta_n = jax.tree.map(lambda p: p[n - 1], thetas)
+        got = R.per_iteration_losses(linear_apply, theta_n, jnp.asarray(states[:n], jnp.float32),
+                                     jnp.asarray(labels[:n], jnp.float32),
+                                     jnp.asarray(mask[:n], jnp.float32), stacked=False)
+        np.testing.assert_allclose(float(jnp.sum(got)), best, rtol=1e-4, atol=1e-6)
+
+
+def test_regret_known_answer_when_every_label_is_linear():
+    """Labels y = W s + b exactly: theta*_n is the teacher for every n (hindsight loss 0), so
+    Regret_n is the running sum of the iterates' losses."""
+    rng = np.random.default_rng(4)
+    n_it, t = 8, 16
+    states = rng.normal(size=(n_it, t, O)).astype(np.float32)
+    mask = np.ones((n_it, t), np.float32)
+    labels = states @ TEACHER["W"].T + TEACHER["b"]
+    thetas = R.running_hindsight_linear(states, labels, mask)
+    np.testing.assert_allclose(thetas["W"], np.broadcast_to(TEACHER["W"], thetas["W"].shape), atol=1e-5)
+    np.testing.assert_allclose(thetas["b"], np.broadcast_to(TEACHER["b"], thetas["b"].shape), atol=1e-5)
+    iterates = {"W": jnp.asarray(rng.normal(size=(n_it, A, O)), jnp.float32),
+                "b": jnp.zeros((n_it, A), jnp.float32)}
+    losses = R.per_iteration_losses(linear_apply, iterates, states, labels, mask)
+    hindsight = jax.vmap(lambda p: R.per_iteration_losses(linear_apply, p, states, labels, mask,
+                                                          stacked=False))(thetas)
+    points = np.arange(1, n_it + 1)
+    np.testing.assert_allclose(R.regret_at_points(losses, hindsight, points), np.cumsum(losses),
+                               rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(R.regret_at_points(losses, hindsight[np.array([1, 5])], [2, 6]),
+                               np.cumsum(np.asarray(losses))[[1, 5]], rtol=1e-5, atol=1e-5)
+
+
+def test_regret_points_and_sparse_growth_exponent():
+    pts = R.regret_points(100)
+    assert pts[0] == 1 and pts[-1] == 100 and np.all(np.diff(pts) > 0)
+    assert np.sum(pts > 50) >= 3  # enough late points for the growth exponent
+    sqrt_curve = np.sqrt(pts.astype(np.float64))
+    assert abs(float(R.growth_exponent(sqrt_curve, n=pts)) - 0.5) < 1e-3
+
+
+def test_supervisor_convergence_is_zero_for_the_same_labels():
+    labels = np.random.default_rng(5).normal(size=(4, 6, A)).astype(np.float32)
+    mask = np.ones((4, 6), np.float32)
+    np.testing.assert_array_equal(R.supervisor_convergence(labels, labels, mask), np.zeros(4))
+
+
+def test_strong_convexity_reports_a_degenerate_design():
+    rng = np.random.default_rng(6)
+    states = rng.normal(size=(5, 30, O))
+    full = R.strong_convexity(states, np.ones((5, 30)))
+    assert full["alpha"] > 0 and full["degenerate_iterations"] == 0
+    states[:, :, 1] = 0.25  # constant within every iteration: collinear with the intercept
+    flat = R.strong_convexity(states, np.ones((5, 30)))
+    assert flat["alpha"] == 0.0 and flat["degenerate_iterations"] == 5
+    assert R.strong_convexity(states, np.ones((5, 30)), ridge=0.5)["alpha"] == 0.5

@@ -1,5 +1,10 @@
 """Fixed-capacity datasets: arrays of static shape plus a size counter, so nothing recompiles
-as data accumulates. Used for the supervisor's transitions and for the DAgger aggregate."""
+as data accumulates. Used for the supervisor's transitions and for the DAgger aggregate.
+
+Random draws over a buffer's rows (bootstrap resamples, epoch shuffles) use
+:func:`per_row_uniform` / :func:`per_row_randint`: row ``r``'s numbers depend on the key and
+``r`` only, never on the capacity, so a run continued in a grown buffer (:func:`buffer_grow`)
+draws what a run sized for the larger capacity from the start would have drawn."""
 
 from __future__ import annotations
 
@@ -58,3 +63,37 @@ def buffer_set(buffer: Buffer, name: str, values: jax.Array) -> Buffer:
     mask = buffer.mask().reshape((-1,) + (1,) * (values.ndim - 1)) > 0
     new = jnp.where(mask, values.astype(buffer.data[name].dtype), buffer.data[name])
     return buffer.replace(data={**buffer.data, name: new})
+
+
+def buffer_grow(buffer: Buffer, capacity: int) -> Buffer:
+    """``buffer`` with room for ``capacity`` rows: the new rows are zeros (as :func:`buffer_init`
+    leaves them), ``size`` and ``overflowed`` are kept. Raises ``ValueError`` when ``capacity``
+    is smaller than the current one (shrinking could drop rows)."""
+    cap = buffer.capacity
+    if capacity < cap:
+        raise ValueError(f"cannot shrink a buffer from capacity {cap} to {capacity}")
+    data = {k: jnp.concatenate([jnp.asarray(v), jnp.zeros((capacity - cap, *jnp.shape(v)[1:]),
+                                                          jnp.asarray(v).dtype)])
+            for k, v in buffer.data.items()}
+    return Buffer(data=data, size=jnp.asarray(buffer.size, jnp.int32),
+                  overflowed=jnp.asarray(buffer.overflowed, bool))
+
+
+def per_row_keys(key: jax.Array, num_rows: int) -> jax.Array:
+    """``[num_rows, 2]`` keys ``fold_in(key, r)``: row ``r``'s key does not depend on
+    ``num_rows``."""
+    return jax.vmap(lambda r: jax.random.fold_in(key, r))(jnp.arange(num_rows, dtype=jnp.uint32))
+
+
+def per_row_uniform(key: jax.Array, num_rows: int, shape: tuple[int, ...] = ()) -> jax.Array:
+    """``[num_rows, *shape]`` uniforms in [0, 1); row ``r`` is ``uniform(fold_in(key, r), shape)``,
+    the same for every ``num_rows`` (and every ``jax_threefry_partitionable`` setting)."""
+    return jax.vmap(lambda k: jax.random.uniform(k, shape))(per_row_keys(key, num_rows))
+
+
+def per_row_randint(key: jax.Array, num_rows: int, shape: tuple[int, ...], minval, maxval
+                    ) -> jax.Array:
+    """``[num_rows, *shape]`` integers in ``[minval, maxval)`` (traced bounds allowed); row ``r``
+    is ``randint(fold_in(key, r), shape, minval, maxval)``, independent of ``num_rows``."""
+    return jax.vmap(lambda k: jax.random.randint(k, shape, minval, maxval))(
+        per_row_keys(key, num_rows))

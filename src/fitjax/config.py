@@ -13,6 +13,10 @@ from fitjax.planner import PlannerConfig
 from fitjax.presets import get_preset
 
 ALGOS = ("fit", "pets")
+# Bump when a change alters what a run with the same configuration computes (not its speed):
+# results of different versions are never mixed in one table (fitjax.study). 2: the planner's
+# cost reads episode-constant dims from the root, the evaluation protocol, per-state label keys.
+ALGORITHM_VERSION = 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -34,7 +38,13 @@ class RunConfig:
     beta: float = 0.0
     beta_decay: float = 1.0
     refresh_labels: bool = False  # relabel the whole aggregate with the newest supervisor
-    eval_supervisor_every: int = 1  # 0 = never roll out the MPC supervisor for evaluation
+    # Evaluation protocol (fitjax.evaluation): after iterations k, 2k, ... and always after the
+    # last, the updated learner on ``eval_episodes`` fixed episodes and the updated supervisor's
+    # (PETS: the controller's) MPC on the first ``eval_supervisor_episodes`` of them. 0 = never.
+    eval_every: int = 1
+    eval_episodes: int = 5
+    eval_supervisor_every: int = 10
+    eval_supervisor_episodes: int = 3
     env_overrides: tuple[tuple[str, Any], ...] = ()
 
     def validate(self) -> "RunConfig":
@@ -51,8 +61,13 @@ class RunConfig:
             problems.append(f"random_rollouts must be >= 1, got {self.random_rollouts}")
         if not 0.0 < self.beta_decay <= 1.0:
             problems.append(f"beta_decay must be in (0, 1], got {self.beta_decay}")
-        if self.eval_supervisor_every < 0:
-            problems.append(f"eval_supervisor_every must be >= 0, got {self.eval_supervisor_every}")
+        for name in ("eval_every", "eval_supervisor_every"):
+            if getattr(self, name) < 0:
+                problems.append(f"{name} must be >= 0, got {getattr(self, name)}")
+        for name, every in (("eval_episodes", self.eval_every),
+                            ("eval_supervisor_episodes", self.eval_supervisor_every)):
+            if every and getattr(self, name) < 1:
+                problems.append(f"{name} must be >= 1 when evaluating, got {getattr(self, name)}")
         if self.planner.num_particles % self.ensemble.num_members:
             problems.append(
                 f"num_particles ({self.planner.num_particles}) must be a multiple of "

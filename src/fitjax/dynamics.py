@@ -9,7 +9,10 @@ call, one bootstrap resample per member drawn per call and reshuffled each epoch
 minibatches of ``batch_size`` (final partial batch masked), Adam on the summed member losses
 plus per-layer L2 decay and the bound penalty.  The data live in a fixed-capacity
 :class:`fitjax.buffer.Buffer` and the minibatch loop has a traced trip count, so nothing
-recompiles as the buffer fills.
+recompiles as the buffer fills.  Every random draw over the rows (holdout split, bootstrap,
+epoch shuffles) is made per row (``fold_in(key, row)``), so training on the same rows gives
+the same result in a buffer of any capacity (up to float rounding in the reductions): a run
+extended to more iterations (:mod:`fitjax.extend`) continues as if sized for them.
 
 For the planner, :func:`make_ensemble` returns ``dynamics_model(state) -> DynamicsModel``
 whose ``predict`` implements TS-inf: particle ``p`` is bound to member ``p % E``; there the
@@ -34,7 +37,7 @@ import optax
 from flax import struct
 
 from fitjax import threefry
-from fitjax.buffer import Buffer
+from fitjax.buffer import Buffer, per_row_randint, per_row_uniform
 from fitjax.stats import masked_mean_std
 
 __all__ = [
@@ -194,9 +197,14 @@ def masked_standardization(x: jax.Array, mask: jax.Array) -> tuple[jax.Array, ja
 
 
 def _masked_permutation(key: jax.Array, valid: jax.Array) -> jax.Array:
-    """Indices ``[..., N]``: a random order of the ``valid`` positions first, then the rest."""
-    u = jax.random.uniform(key, valid.shape)
-    return jnp.argsort(jnp.where(valid, u, 2.0), axis=-1)
+    """Indices ``[..., N]``: a random order of the ``valid`` positions first, then the rest.
+
+    Position ``n``'s sort key depends on ``(key, n)`` only (:func:`fitjax.buffer.per_row_uniform`)
+    and the sort is stable, so the order of the valid positions does not depend on ``N``: a
+    buffer grown to a larger capacity shuffles its rows exactly as before."""
+    n = valid.shape[-1]
+    u = jnp.moveaxis(per_row_uniform(key, n, valid.shape[:-1]), 0, -1)
+    return jnp.argsort(jnp.where(valid, u, 2.0), axis=-1, stable=True)
 
 
 # ----------------------------------------------------------------------------- factory
@@ -351,7 +359,8 @@ def make_ensemble(
         x_all = jnp.where(valid[:, None], (inputs - mu) / sigma, 0.0)
 
         # One bootstrap resample per member (columns [0, n_train) used), shuffled each epoch.
-        boot = n_hold + jax.random.randint(k_boot, (num_e, cap), 0, jnp.maximum(n_train, 1))
+        # Column c's draws depend on (k_boot, c) only: the same for every buffer capacity.
+        boot = n_hold + per_row_randint(k_boot, cap, (num_e,), 0, jnp.maximum(n_train, 1)).T
         rows = order[boot]  # [E, cap] row indices into the buffer
         cap_pad = -(-cap // bs) * bs
         num_batches = (n_train + bs - 1) // bs

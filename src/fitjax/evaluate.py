@@ -4,9 +4,10 @@ goal, and optionally the MPC supervisor's (costly: one CEM plan per step).
 ``python -m fitjax.evaluate RUN [--episodes 20] [--supervisor-episodes 2] [--seed 1000]``
 
 Restores the run's last checkpoint, rolls out the final learner (FIT runs) on ``--episodes``
-episodes in parallel with reset keys drawn from ``--seed`` (not the training keys), and the
-supervisor's MPC controller on ``--supervisor-episodes`` episodes (PETS runs: the PETS
-controller). Reports the mean and standard deviation of the return, the final goal distance
+episodes in parallel with reset keys drawn from ``--seed`` (fresh goals, not the run's own
+evaluation episodes), and the supervisor's MPC controller on the first
+``--supervisor-episodes`` of the same episodes (PETS runs: the PETS controller), with the
+protocol of :mod:`fitjax.evaluation`. Reports the mean and standard deviation of the return, the final goal distance
 (``env.goal_distance`` of the last observation: end effector to goal on Reacher, object to
 goal on Pusher, pole tip to upright on Cartpole) and the fraction of episodes that end within
 ``--success-radius`` metres. Writes ``evaluation.json`` into the run folder.
@@ -23,24 +24,33 @@ import jax
 import numpy as np
 
 
-def _summary(returns, final_distance, radius: float) -> dict:
-    returns, final_distance = np.asarray(returns), np.asarray(final_distance)
+def _summary(env, traj, who: str, radius: float) -> dict:
+    """``fitjax.evaluation.summary`` of a batch of episodes, in this file's plain names."""
+    from fitjax import evaluation
+
+    m = {k: np.asarray(v) for k, v in evaluation.summary(env, traj, who, radius).items()}
+    distance = np.asarray(env.goal_distance(traj.next_obs[:, -1]))
     return {
-        "episodes": int(returns.size),
-        "return_mean": float(returns.mean()),
-        "return_std": float(returns.std()),
-        "final_distance_mean": float(final_distance.mean()),
-        "final_distance_max": float(final_distance.max()),
-        "success_rate": float(np.mean(final_distance < radius)),
+        "episodes": int(m[f"{who}_episode_returns"].size),
+        "return_mean": float(m[f"{who}_return"]),
+        "return_std": float(m[f"{who}_return_std"]),
+        "final_distance_mean": float(m[f"{who}_final_distance"]),
+        "final_distance_max": float(distance.max()),
+        "success_rate": float(m[f"{who}_success_rate"]),
+        "episode_returns": m[f"{who}_episode_returns"].tolist(),
     }
+
+
+def portable_path(path: str) -> str:
+    """``path`` relative to the current directory (as given when it already is relative)."""
+    return os.path.relpath(path) if os.path.isabs(path) else os.path.normpath(path)
 
 
 def evaluate_run(run_dir: str, episodes: int = 20, supervisor_episodes: int = 0, seed: int = 1000,
                  success_radius: float = 0.05) -> dict:
     """Evaluate ``run_dir``'s last checkpoint; returns (and writes) the summary dict."""
-    from fitjax import runs
+    from fitjax import evaluation, runs
     from fitjax.learners import make_learner
-    from fitjax.rollout import batched_episodes
     from fitjax.supervisor import make_supervisor
 
     if episodes < 0 or supervisor_episodes < 0:
@@ -53,24 +63,25 @@ def evaluate_run(run_dir: str, episodes: int = 20, supervisor_episodes: int = 0,
             "nothing to evaluate: a PETS run has no learner, pass --supervisor-episodes N to "
             "evaluate its MPC controller" if cfg.algo != "fit" else
             "nothing to evaluate: --episodes and --supervisor-episodes are both 0")
-    learner_key, sup_key = jax.random.split(jax.random.PRNGKey(seed))
-    result = {"run": os.path.abspath(run_dir), "algo": cfg.algo, "env": cfg.env,
+    # Fresh goals: reset keys from --seed, not from the run's own evaluation key; the learner
+    # and the supervisor share them (the supervisor's are a prefix of the learner's).
+    eval_key = evaluation.evaluation_key(jax.random.PRNGKey(seed))
+    resets = evaluation.reset_keys(eval_key, max(episodes, supervisor_episodes))
+    learner_key, sup_key = jax.random.split(jax.random.fold_in(eval_key, 1))
+    result = {"run": portable_path(run_dir), "algo": cfg.algo, "env": cfg.env,
               "iteration": int(iteration), "seed": seed, "success_radius": success_radius}
     if cfg.algo == "fit" and episodes:
         learner = make_learner(cfg.learner, env.observation_size, env.action_size,
                                env.action_low, env.action_high)
-        traj = jax.jit(lambda p, k: batched_episodes(env, learner.act, p, k, episodes))(
-            state.learner.params, learner_key)
-        result["learner"] = _summary(traj.returns, env.goal_distance(traj.next_obs[:, -1]),
-                                     success_radius)
+        traj = jax.jit(lambda p, r, k: evaluation.policy_episodes(env, learner.act, p, r, k))(
+            state.learner.params, resets[:episodes], learner_key)
+        result["learner"] = _summary(env, traj, "learner", success_radius)
     if supervisor_episodes:
         sup = make_supervisor(env, cfg.ensemble, cfg.planner)
         model = sup.ensemble.dynamics_model(state.ensemble)
-        trajs = [sup.planner.mpc_episode(model, k)
-                 for k in jax.random.split(sup_key, supervisor_episodes)]
-        result["supervisor"] = _summary(
-            [t.returns for t in trajs],
-            [env.goal_distance(t.next_obs[-1]) for t in trajs], success_radius)
+        traj = jax.jit(lambda m, r, k: evaluation.mpc_episodes(sup.planner, m, r, k))(
+            model, resets[:supervisor_episodes], sup_key)
+        result["supervisor"] = _summary(env, traj, "supervisor", success_radius)
     with open(os.path.join(run_dir, "evaluation.json"), "w") as f:
         json.dump(result, f, indent=2)
     return result

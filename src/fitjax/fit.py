@@ -3,17 +3,24 @@
 Each iteration i: roll out the learner pi_theta_i in the MJX environment; relabel every visited
 state with the current supervisor psi_i in one batched call; append (s, psi_i(s)) to the
 fixed-capacity DAgger aggregate; refit the learner on the aggregate; add the learner's
-(off-policy) transitions to the supervisor's data and retrain its ensemble (psi_{i+1});
-optionally roll out psi_{i+1} as an MPC controller to measure the supervisor's return.
+(off-policy) transitions to the supervisor's data and retrain its ensemble (psi_{i+1}); then
+evaluate theta_{i+1} and psi_{i+1} on the run's fixed evaluation episodes
+(:mod:`fitjax.evaluation`). ``collection_return`` is the return of the rollout that
+collected S_i (theta_i, before its refit).
+
+Every visited state is labelled with its own key, ``fold_in(label_key, row)`` for its row of
+the aggregate, so another supervisor (the final one, for the regret) can label the same state
+with the same random numbers.
 
 ``step`` is pure and jittable, and vmaps over seeds: ``jax.jit(jax.vmap(step))(states)``.
 
-Cost note: the supervisor evaluation (every ``eval_supervisor_every`` iterations) and DAgger
-beta mixing use ``lax.cond``. Under ``vmap`` (over seeds, and over the parallel rollouts for
-beta mixing) a batched predicate turns ``cond`` into ``select``, so both branches run: vmapped
-seeds pay for an MPC evaluation every iteration, and beta > 0 plans at every collection step.
-The results are the same; for cheap vmapped runs set ``eval_supervisor_every=0`` and evaluate
-``sup.planner.mpc_episode`` separately.
+Cost note: the evaluations (learner every ``eval_every`` iterations, supervisor every
+``eval_supervisor_every``) and DAgger beta mixing use ``lax.cond``. Under ``vmap`` (over seeds,
+and over the parallel rollouts for beta mixing) a batched predicate turns ``cond`` into
+``select``, so both branches run: vmapped seeds pay for the supervisor's MPC evaluation every
+iteration, and beta > 0 plans at every collection step. The results are the same; for cheap
+vmapped runs set ``eval_supervisor_every=0`` and evaluate with
+:func:`fitjax.evaluation.mpc_episodes` separately.
 """
 
 from __future__ import annotations
@@ -24,12 +31,15 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from fitjax import evaluation
 from fitjax.buffer import Buffer, buffer_add, buffer_init, buffer_set
 from fitjax.config import RunConfig
 from fitjax.dynamics import EnsembleState
 from fitjax.learners import LearnerState, make_learner
 from fitjax.rollout import batched_episodes
-from fitjax.supervisor import Supervisor, add_transitions, make_supervisor
+from fitjax.stats import nonfinite
+from fitjax.supervisor import (Supervisor, add_transitions, make_supervisor, row_keys,
+                               supervisor_label_key)
 
 
 @struct.dataclass
@@ -39,21 +49,22 @@ class FitState:
     key: jax.Array
     iteration: jax.Array  # int32: iterations completed
     learner: LearnerState
-    ensemble: EnsembleState
+    ensemble: EnsembleState  # psi_{i+1} after step i
+    labeller: EnsembleState  # the ensemble that labelled the newest S_i (no optimiser state)
     transitions: Buffer  # supervisor's model data: random start + every learner transition
     dagger: Buffer  # aggregate (obs, label, first_label) in iteration order: rows of S_i
     learner_history: Any  # theta_i stacked over iterations (the params that collected S_i)
+    label_key: jax.Array  # constant: row r of the aggregate is labelled with fold_in(label_key, r)
+    eval_key: jax.Array  # constant: the run's evaluation episodes (fitjax.evaluation)
 
 
 def _flat(x):
     return x.reshape((-1,) + x.shape[2:])
 
 
-def nonfinite(tree) -> jax.Array:
-    """True if any floating leaf of ``tree`` holds a NaN or inf."""
-    flags = [~jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)
-             if jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating)]
-    return jnp.any(jnp.stack(flags)) if flags else jnp.zeros((), bool)
+def labeller_state(ensemble: EnsembleState) -> EnsembleState:
+    """What a supervisor needs to label: the ensemble without its optimiser state."""
+    return ensemble.replace(opt_state=None)
 
 
 def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
@@ -84,7 +95,12 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
             lambda: action,
         )
 
+    num_resets = max(config.eval_episodes if config.eval_every else 0,
+                     config.eval_supervisor_episodes if config.eval_supervisor_every else 0)
+
     def init(key: jax.Array) -> FitState:
+        eval_key = evaluation.evaluation_key(key)
+        label_key = supervisor_label_key(key)
         key, sup_key, learner_key = jax.random.split(key, 3)
         ensemble_state, transitions, _ = sup.start(sup_key, model_capacity, config.random_rollouts)
         learner_state = learner.init(learner_key)
@@ -96,12 +112,12 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
             learner_state.params,
         )
         return FitState(key=key, iteration=jnp.zeros((), jnp.int32), learner=learner_state,
-                        ensemble=ensemble_state, transitions=transitions, dagger=dagger,
-                        learner_history=history)
+                        ensemble=ensemble_state, labeller=labeller_state(ensemble_state),
+                        transitions=transitions, dagger=dagger, learner_history=history,
+                        label_key=label_key, eval_key=eval_key)
 
     def step(state: FitState) -> tuple[FitState, dict]:
-        key, roll_key, label_key, refresh_key, fit_key, train_key, eval_key = jax.random.split(
-            state.key, 7)
+        key, roll_key, _, _, fit_key, train_key, eval_key = jax.random.split(state.key, 7)
         model = sup.ensemble.dynamics_model(state.ensemble)  # psi_i
         i = state.iteration
         beta = config.beta * config.beta_decay ** i.astype(jnp.float32)
@@ -115,10 +131,13 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
         )
         # 2. the supervisor labels every visited state in one batched call
         states = _flat(traj.obs)
-        labels = sup.planner.relabel(model, states, label_key)
+        rows = i * per_iteration + jnp.arange(per_iteration)
+        labels = sup.planner.relabel_keyed(model, states, row_keys(state.label_key, rows))
         dagger = buffer_add(state.dagger, {"obs": states, "label": labels, "first_label": labels})
         if config.refresh_labels:
-            refreshed = sup.planner.relabel(model, dagger.data["obs"], refresh_key)
+            all_rows = jnp.arange(dagger_capacity)
+            refreshed = sup.planner.relabel_keyed(model, dagger.data["obs"],
+                                                  row_keys(state.label_key, all_rows))
             dagger = buffer_set(dagger, "label", refreshed)
         # 3. refit the learner on the aggregate
         learner_state, learner_metrics = learner.fit(state.learner, dagger, fit_key)
@@ -126,24 +145,18 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
         transitions = add_transitions(state.transitions, traj)
         ensemble_state, model_metrics = sup.ensemble.train(state.ensemble, transitions, train_key)
 
-        # 5. optionally evaluate psi_{i+1} as an MPC controller in the environment
-        if config.eval_supervisor_every:
-            new_model = sup.ensemble.dynamics_model(ensemble_state)
-            supervisor_return = jax.lax.cond(
-                ((i + 1) % config.eval_supervisor_every == 0) | (i + 1 == config.iterations),
-                lambda: sup.planner.mpc_episode(new_model, eval_key).returns.mean(),
-                lambda: jnp.full((), jnp.nan, jnp.float32),
-            )
-        else:
-            supervisor_return = jnp.full((), jnp.nan, jnp.float32)
+        # 5. evaluate theta_{i+1} and psi_{i+1} on the run's fixed evaluation episodes
+        evals = evaluate(learner_state.params, sup.ensemble.dynamics_model(ensemble_state),
+                         state.eval_key, eval_key, i + 1)
 
         new_state = FitState(key=key, iteration=i + 1, learner=learner_state,
-                             ensemble=ensemble_state, transitions=transitions, dagger=dagger,
-                             learner_history=history)
+                             ensemble=ensemble_state, labeller=labeller_state(state.ensemble),
+                             transitions=transitions, dagger=dagger, learner_history=history,
+                             label_key=state.label_key, eval_key=state.eval_key)
         metrics = {
             "iteration": i + 1,
-            "learner_return": traj.returns.mean(),
-            "supervisor_return": supervisor_return,
+            "collection_return": traj.returns.mean(),
+            **evals,
             "label_learner_gap": jnp.mean(jnp.sum((labels - _flat(traj.actions)) ** 2, -1)),
             "dataset_size": dagger.size,
             "model_size": transitions.size,
@@ -154,4 +167,23 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
         }
         return new_state, metrics
 
+    def evaluate(learner_params, model, run_eval_key, key, iteration) -> dict:
+        out = {}
+        learner_key, mpc_key = jax.random.split(key)
+        resets = evaluation.reset_keys(run_eval_key, num_resets) if num_resets else None
+        if config.eval_every:
+            out.update(evaluation.when(
+                evaluation.is_due(iteration, config.eval_every, config.iterations),
+                lambda: evaluation.summary(env, evaluation.policy_episodes(
+                    env, learner.act, learner_params, resets[:config.eval_episodes], learner_key),
+                    "learner")))
+        if config.eval_supervisor_every:
+            out.update(evaluation.when(
+                evaluation.is_due(iteration, config.eval_supervisor_every, config.iterations),
+                lambda: evaluation.summary(env, evaluation.mpc_episodes(
+                    sup.planner, model, resets[:config.eval_supervisor_episodes], mpc_key),
+                    "supervisor")))
+        return out
+
     return init, step
+

@@ -1,11 +1,24 @@
 """Empirical regret of a finished FIT run (paper Section 3.1, Figures 1a/1b).
 
-From a run folder: restore the last checkpoint, label every stored state S_i with the final
-supervisor psi_N in one batched relabel, compute l_i(pi_theta_i, psi_N) for each iteration,
-the hindsight optimum theta* (closed form for the linear learner, Adam to convergence for the
-MLP), the cumulative Regret_n, the supervisor convergence f_i = E ||psi_i(s) - psi_N(s)||, the
-log-log growth exponent and, for reference, the Theorem 1 bound. Writes ``regret.json`` and
-``regret.png`` into the run folder.
+From a run folder: restore the last checkpoint and
+
+* label every stored state S_i with the final supervisor ψ_N — the ensemble that labelled
+  S_N, i.e. before the last retrain (``FitState.labeller``) — with the key each state was
+  labelled with during training (``fold_in(label_key, row)``: common random numbers, so
+  f_i = E‖ψ_i(s) − ψ_N(s)‖ is exactly 0 where ψ_i = ψ_N), and once more with fresh keys on a
+  few states per iteration: the label-noise floor E‖ψ_N(s; k) − ψ_N(s; k')‖ that f_i cannot
+  go below however converged the supervisor;
+* l_i(θ_i) = E_{S_i}‖π_θi(s) − ψ_N(s)‖² with the action the policy applied (clipped to the
+  action bounds);
+* ``Regret_n = Σ_{i≤n} l_i(θ_i) − min_θ Σ_{i≤n} l_i(θ)`` for every n (linear learner: closed
+  form from running statistics) or at log-spaced n (MLP: Adam to convergence per n), and its
+  log-log growth exponent (sublinear: < 1);
+* Theorem 1's bound where it applies. FIT refits by ridge regression, not OGD, so the bound
+  is a reference only; and with one rollout per iteration Reacher's goal columns (Pusher's
+  object height) are constant within S_i, collinear with the intercept, so α = 0 and the
+  bound is reported as not applicable, with the reason, instead of a meaningless number.
+
+Writes ``regret.json`` and ``regret.png`` into the run folder.
 
 ``python -m fitjax.fit_regret RUN [--states-per-iteration K]``
 """
@@ -23,66 +36,118 @@ import jax.numpy as jnp
 import numpy as np
 
 from fitjax import regret
+from fitjax.learners import make_learner
+from fitjax.supervisor import make_supervisor, row_keys
 
 
-def compute_regret(cfg, env, state, key, states_per_iteration: int | None = None) -> dict:
+def _label_iterations(planner, model, states, keys):
+    """ψ's labels of ``states [N, T, O]``, state (n, t) planned with ``keys[n, t]``, one
+    iteration's states per call as during training."""
+    return jax.lax.map(lambda sk: planner.relabel_keyed(model, sk[0], sk[1]), (states, keys))
+
+
+def _theorem1(states, mask, env, f, history, theta_star) -> dict:
+    """Theorem 1's constants and bound for the linear learner, or why it does not apply."""
+    convexity = regret.strong_convexity(states, mask)
+    out = {"alpha": convexity["alpha"],
+           "degenerate_iterations": convexity["degenerate_iterations"]}
+    if convexity["alpha"] <= 0.0:
+        out.update(applicable=False, reason=(
+            f"alpha = 0: in {convexity['degenerate_iterations']} of {convexity['iterations']} "
+            "iterations E[x x^T] over S_i is singular (observation dims constant within the "
+            "iteration's rollouts, e.g. the goal, are collinear with the intercept), so l_i "
+            "is not strongly convex and the bound's first term is infinite"))
+        return out
+    radius = float(jnp.max(jax.vmap(lambda p: regret.tree_norm(
+        jax.tree.map(jnp.subtract, p, theta_star)))(history)))
+    c = regret.theorem1_constants(states, mask, env.action_low, env.action_high,
+                                  radius=max(radius, 1e-6))
+    c["alpha"] = jnp.asarray(convexity["alpha"], jnp.float32)
+    out.update(applicable=True, reason="FIT refits by ridge regression, not OGD: a reference",
+               **{k: float(v) for k, v in c.items()},
+               bound=np.asarray(regret.theorem1_bound(**c, f=f)).tolist())
+    return out
+
+
+def compute_regret(cfg, env, state, key, states_per_iteration: int | None = None,
+                   noise_floor_states: int = 10) -> dict:
     """Regret analysis of a FitState after ``state.iteration`` iterations (pure numbers out)."""
-    from fitjax.learners import make_learner
-    from fitjax.supervisor import make_supervisor
-
     sup = make_supervisor(env, cfg.ensemble, cfg.planner)
     learner = make_learner(cfg.learner, env.observation_size, env.action_size,
                            env.action_low, env.action_high)
     n = int(state.iteration)
     if n < 2:
         raise ValueError(f"regret needs at least 2 completed iterations, the run has {n}")
+    if noise_floor_states < 1:
+        raise ValueError(f"noise_floor_states must be >= 1, got {noise_floor_states}")
     per_it = env.horizon * cfg.rollouts_per_iteration
     take = per_it if states_per_iteration is None else min(per_it, states_per_iteration)
-    sel_key, label_key = jax.random.split(key)
+    if take < 1:
+        raise ValueError(f"states_per_iteration must be >= 1, got {states_per_iteration}")
+    sel_key, floor_key = jax.random.split(key)
     # An unbiased subsample of each S_i keeps the final relabel affordable on a CPU.
-    cols = jnp.sort(jax.random.permutation(sel_key, per_it)[:take]) if take < per_it else jnp.arange(per_it)
-    shaped = lambda x: x[: n * per_it].reshape((n, per_it) + x.shape[1:])[:, cols]
-    states = shaped(state.dagger.data["obs"])
-    first_labels = shaped(state.dagger.data["first_label"])
+    cols = (jnp.sort(jax.random.permutation(sel_key, per_it)[:take]) if take < per_it
+            else jnp.arange(per_it))
+    rows = jnp.arange(n)[:, None] * per_it + cols[None, :]  # aggregate rows [n, take]
+    states = state.dagger.data["obs"][rows]
+    first_labels = state.dagger.data["first_label"][rows]
     mask = jnp.ones(states.shape[:2], jnp.float32)
     history = jax.tree.map(lambda h: h[:n], state.learner_history)
+    low, high = jnp.asarray(env.action_low), jnp.asarray(env.action_high)
+    applied = lambda p, s: jnp.clip(learner.apply(p, s), low, high)  # noqa: E731
 
-    final_model = sup.ensemble.dynamics_model(state.ensemble)
+    final_model = sup.ensemble.dynamics_model(state.labeller)  # psi_N: it labelled S_N
+    keys = row_keys(state.label_key, rows.reshape(-1)).reshape(n, take, -1)
+    label = jax.jit(lambda m, x, k: _label_iterations(sup.planner, m, x, k))
     t0 = time.perf_counter()
-    flat = states.reshape((-1, states.shape[-1]))
-    final_labels = jax.jit(sup.planner.relabel)(final_model, flat, label_key)
-    final_labels = jax.block_until_ready(final_labels).reshape(first_labels.shape)
+    final_labels = jax.block_until_ready(label(final_model, states, keys))
     relabel_seconds = time.perf_counter() - t0
+    k = min(noise_floor_states, take)
+    fresh = jax.random.split(floor_key, n * k).reshape(n, k, -1)
+    again = label(final_model, states[:, :k], fresh)
 
-    losses = regret.per_iteration_losses(learner.apply, history, states, final_labels, mask)
+    losses = regret.per_iteration_losses(applied, history, states, final_labels, mask)
+    score_all = jax.jit(jax.vmap(lambda p: regret.per_iteration_losses(
+        applied, p, states, final_labels, mask, stacked=False)))
     if cfg.learner.kind == "linear":
-        theta_star = regret.hindsight_linear(states, final_labels, mask)
+        points = np.arange(1, n + 1)
+        thetas = regret.running_hindsight_linear(states, final_labels, mask)
     else:
-        last = jax.tree.map(lambda h: h[-1], history)
-        theta_star = regret.hindsight_mlp(learner.apply, last, states, final_labels, mask)
-    star_losses = regret.per_iteration_losses(learner.apply, theta_star, states, final_labels,
-                                              mask, stacked=False)
-    curve = regret.empirical_regret(losses, star_losses)
+        points = regret.regret_points(n)
+        fit_upto = jax.jit(lambda p0, m: regret.hindsight_mlp(applied, p0, states, final_labels, m))
+        objective = jax.jit(lambda p, m: jnp.sum(regret.per_iteration_losses(
+            applied, p, states, final_labels, m, stacked=False)))
+        stars = []
+        for p in points:
+            upto = mask * (jnp.arange(n) < p)[:, None]
+            # start from the learner fitted on D_p (theta_{p+1}); keep it if Adam does not improve
+            start = (jax.tree.map(lambda h: h[p], state.learner_history) if p < n
+                     else state.learner.params)
+            trained = fit_upto(start, upto)
+            stars.append(trained if objective(trained, upto) <= objective(start, upto) else start)
+        thetas = jax.tree.map(lambda *xs: jnp.stack(xs), *stars)
+    hindsight = score_all(thetas)  # [M, n]: l_i(theta*_m) for every i
+    curve = regret.regret_at_points(losses, hindsight, points)
     f = regret.supervisor_convergence(first_labels, final_labels, mask)
+    floor = regret.supervisor_convergence(final_labels[:, :k], again, mask[:, :k])
+    upto = np.arange(n)[None, :] < points[:, None]
     out = {
         "iterations": n,
         "states_per_iteration": int(take),
+        "noise_floor_states_per_iteration": int(k),
+        "final_supervisor": "the ensemble that labelled S_N (before the last retrain)",
         "relabel_seconds": relabel_seconds,
         "loss_theta_i": np.asarray(losses).tolist(),
-        "loss_theta_star": np.asarray(star_losses).tolist(),
+        "n": points.tolist(),
+        "hindsight_loss": np.sum(upto * np.asarray(hindsight), axis=1).tolist(),
         "regret": np.asarray(curve).tolist(),
         "supervisor_convergence": np.asarray(f).tolist(),
-        "growth_exponent": float(regret.growth_exponent(curve)),
+        "label_noise_floor": np.asarray(floor).tolist(),
+        "growth_exponent": float(regret.growth_exponent(curve, n=points)),
     }
     if cfg.learner.kind == "linear":
-        # FIT refits by ridge (DAgger), not OGD, so Theorem 1 is a reference here, with K the
-        # smallest ball around theta* holding every theta_i.
-        radius = float(jnp.max(jax.vmap(lambda p: regret.tree_norm(
-            jax.tree.map(jnp.subtract, p, theta_star)))(history)))
-        c = regret.theorem1_constants(states, mask, env.action_low, env.action_high,
-                                      radius=max(radius, 1e-6))
-        out["theorem1"] = {k: float(v) for k, v in c.items()}
-        out["theorem1_bound"] = np.asarray(regret.theorem1_bound(**c, f=f)).tolist()
+        out["theorem1"] = _theorem1(states, mask, env, f, history,
+                                    jax.tree.map(lambda t: t[-1], thetas))
     return out
 
 
@@ -92,18 +157,22 @@ def plot_regret(result: dict, path: str, title: str) -> str:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    n = np.arange(1, result["iterations"] + 1)
+    n = np.asarray(result["n"])
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 3.8))
-    ax.plot(n, result["regret"], label=f"empirical regret (exponent {result['growth_exponent']:.2f})")
+    ax.plot(n, result["regret"], marker="." if n.size < 30 else None,
+            label=f"empirical regret (exponent {result['growth_exponent']:.2f})")
     ref = np.asarray(result["regret"])[-1] * n / n[-1]
     ax.plot(n, ref, ":", color="gray", label="linear reference")
-    ax.set_xlabel("iteration")
+    ax.set_xlabel("iteration n")
     ax.set_ylabel("Regret$_n$")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    bx.plot(n, result["supervisor_convergence"])
-    bx.set_xlabel("iteration")
+    i = np.arange(1, result["iterations"] + 1)
+    bx.plot(i, result["supervisor_convergence"], label=r"$f_i$ (common keys)")
+    bx.plot(i, result["label_noise_floor"], ":", color="gray", label="label-noise floor of $\\psi_N$")
+    bx.set_xlabel("iteration i")
     bx.set_ylabel(r"$f_i = E\|\psi_i(s) - \psi_N(s)\|$")
+    bx.legend(fontsize=8)
     bx.grid(alpha=0.3)
     fig.suptitle(title)
     fig.tight_layout()
@@ -112,14 +181,16 @@ def plot_regret(result: dict, path: str, title: str) -> str:
     return path
 
 
-def analyse_run(run_dir: str, states_per_iteration: int | None = None, seed: int = 0) -> dict:
+def analyse_run(run_dir: str, states_per_iteration: int | None = None, seed: int = 0,
+                noise_floor_states: int = 10) -> dict:
     """Restore ``run_dir``'s last checkpoint, compute the regret, write JSON + PNG."""
     from fitjax import runs
 
     cfg, env, state, _ = runs.restore_run(run_dir)
     if cfg.algo != "fit":
         raise ValueError(f"regret is defined for FIT runs; {run_dir!r} is a {cfg.algo} run")
-    result = compute_regret(cfg, env, state, jax.random.PRNGKey(seed), states_per_iteration)
+    result = compute_regret(cfg, env, state, jax.random.PRNGKey(seed), states_per_iteration,
+                            noise_floor_states)
     with open(os.path.join(run_dir, "regret.json"), "w") as f:
         json.dump(result, f)
     plot_regret(result, os.path.join(run_dir, "regret.png"),
@@ -133,14 +204,17 @@ def main(argv=None) -> int:
     p.add_argument("run", help="a FIT run folder written by train.py")
     p.add_argument("--states-per-iteration", type=int, default=None,
                    help="label a random subsample of each iteration's states (default: all)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--noise-floor-states", type=int, default=10,
+                   help="states per iteration labelled twice by the final supervisor, with "
+                        "different keys, for the label-noise floor")
+    p.add_argument("--seed", type=int, default=0, help="seed of the subsample and the floor's keys")
     args = p.parse_args(argv)
     import fitjax
     from fitjax.checkpoint import CheckpointError
 
     fitjax.enable_compilation_cache()
     try:
-        r = analyse_run(args.run, args.states_per_iteration, args.seed)
+        r = analyse_run(args.run, args.states_per_iteration, args.seed, args.noise_floor_states)
     except (ValueError, FileNotFoundError, CheckpointError) as err:
         print(f"fit_regret: error: {err}", file=sys.stderr)
         return 2

@@ -24,7 +24,7 @@ import numpy as np
 import optax
 from flax import struct
 
-from fitjax.buffer import Buffer
+from fitjax.buffer import Buffer, per_row_uniform
 from fitjax.stats import masked_mean, masked_mean_std  # noqa: F401  (re-exported)
 
 KINDS = ("linear", "mlp")
@@ -187,7 +187,9 @@ def _make_mlp(config: LearnerConfig, obs_size: int, action_size: int, centre, ha
     def fit(state, buffer, key):
         obs, label, mask = _valid_data(buffer)
         cap = buffer.capacity
-        bs = min(config.batch_size, cap)
+        # Neither the batch size nor the shuffles depend on the capacity (positions past the
+        # end are clamped and masked), so a grown buffer trains exactly as before.
+        bs = config.batch_size
         init_key, shuffle_key = jax.random.split(key)
         if config.reinitialize:
             net = init_net(init_key)
@@ -205,9 +207,10 @@ def _make_mlp(config: LearnerConfig, obs_size: int, action_size: int, centre, ha
         num_batches = (buffer.size + bs - 1) // bs  # traced trip count: no recompiles
 
         def epoch(e, carry):
-            # Valid rows in random order first, invalid rows (keyed +inf) last.
-            u = jax.random.uniform(jax.random.fold_in(shuffle_key, e), (cap,))
-            perm = jnp.argsort(jnp.where(mask > 0, u, jnp.inf))
+            # Valid rows in random order first, invalid rows (keyed +inf) last; row r's sort
+            # key depends on (shuffle_key, e, r) only and the sort is stable.
+            u = per_row_uniform(jax.random.fold_in(shuffle_key, e), cap)
+            perm = jnp.argsort(jnp.where(mask > 0, u, jnp.inf), stable=True)
 
             def step(j, carry):
                 net, opt_state = carry

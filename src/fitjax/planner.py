@@ -4,9 +4,14 @@ A candidate sequence is scored by propagating ``num_particles`` particles, all s
 current observation, through ``model.predict`` for ``horizon`` steps (the model binds
 particles to ensemble members, TS-inf) and averaging the particles' summed ``env.cost``.
 ``plan`` solves one state, ``relabel`` labels a batch of states with the first action of
-their plans (chunked ``vmap`` inside ``lax.map``, so memory stays bounded), and
-``mpc_episode`` runs the controller in the real environment, re-planning every step from the
-previous solution shifted by one step.
+their plans (chunked ``vmap`` inside ``lax.map``, so memory stays bounded; ``relabel_keyed``
+takes one key per state, for common random numbers across supervisors), and ``mpc_episode``
+runs the controller in the real environment, re-planning every step from the previous
+solution shifted by one step.
+
+The env's ``episode_constant_dims`` (Reacher's goal) are taken from the root observation in
+every predicted state the cost sees, so the cost compares the arm with the goal the planner
+was given, as PETS does, whatever the model predicts for those dims.
 
 Models are duck-typed: anything with ``predict(params, obs[P, O], act[P, A], noise) ->
 next_obs[P, O]``, ``params`` and optionally ``draw(key, P) -> noise``
@@ -62,7 +67,10 @@ class Planner(NamedTuple):
     plan: Callable[..., tuple[jax.Array, CEMInfo]]
     # (model, states[N, O], key) -> first planned actions[N, A]
     relabel: Callable[..., jax.Array]
-    # (model, key) -> Trajectory of one env.horizon-step MPC episode in the real env
+    # (model, states[N, O], keys[N, 2]) -> first planned actions[N, A], state i planned with keys[i]
+    relabel_keyed: Callable[..., jax.Array]
+    # (model, key, reset_key=None) -> Trajectory of one env.horizon-step MPC episode in the
+    # real env (started at env.reset(reset_key) when given, else from a split of key)
     mpc_episode: Callable[..., Trajectory]
     # (model, obs[O], samples[N, H, A], key) -> TS-inf costs[N] (what CEM minimises)
     score: Callable[..., jax.Array]
@@ -71,11 +79,20 @@ class Planner(NamedTuple):
     initial_mean: jax.Array
 
 
+def pad_to_multiple(x: jax.Array, multiple: int) -> jax.Array:
+    """Pad ``x[N, ...]`` with copies of its last row to a multiple of ``multiple`` rows."""
+    n = x.shape[0]
+    if n < 1:
+        raise ValueError("cannot pad an empty array")
+    pad = -n % multiple
+    if not pad:
+        return x
+    return jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)], axis=0)
+
+
 def _first_axis_chunks(x: jax.Array, num_chunks: int, chunk: int) -> jax.Array:
     """Pad ``x[N, ...]`` with copies of its last row to ``num_chunks * chunk`` rows, then split."""
-    pad = num_chunks * chunk - x.shape[0]
-    x = jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)], axis=0)
-    return x.reshape(num_chunks, chunk, *x.shape[1:])
+    return pad_to_multiple(x, chunk).reshape(num_chunks, chunk, *x.shape[1:])
 
 
 def make_planner(env, config: PlannerConfig = PlannerConfig()) -> Planner:
@@ -87,6 +104,14 @@ def make_planner(env, config: PlannerConfig = PlannerConfig()) -> Planner:
     initial_mean = jnp.tile(midpoint, (horizon, 1))
     initial_var = jnp.tile(jnp.square(high - low) / 16, (horizon, 1))
     step_cost = jax.vmap(env.cost)
+    constant_dims = tuple(getattr(env, "episode_constant_dims", ()))
+
+    def pin_constant_dims(root, states):
+        """``states[..., O]`` with the episode-constant dims replaced by the root's values."""
+        if not constant_dims:
+            return states
+        pinned = jnp.zeros(root.shape[-1], bool).at[jnp.asarray(constant_dims)].set(True)
+        return jnp.where(pinned, root, states)
 
     def horizon_noise(model, key):
         """The TS-inf noise of every step, drawn before the rollout (``[H, ...]``)."""
@@ -111,6 +136,7 @@ def make_planner(env, config: PlannerConfig = PlannerConfig()) -> Planner:
         last, before = jax.lax.scan(step, particles, (actions, noise))  # [H, P, O]
         states = jnp.concatenate([before[1:], last[None]], axis=0)
         acts = jnp.broadcast_to(actions[:, None, :], (horizon, num_particles, actions.shape[-1]))
+        before, states = pin_constant_dims(obs, before), pin_constant_dims(obs, states)
         costs = jax.vmap(step_cost)(before, acts, states)  # [H, P]
         # Summed over steps and averaged over particles as a matrix-vector product, not a
         # reduce: XLA:CPU fuses the whole cost computation into a reduction loop, which it does
@@ -132,12 +158,13 @@ def make_planner(env, config: PlannerConfig = PlannerConfig()) -> Planner:
         costs = lambda samples, cost_key: score(model, obs, samples, cost_key)
         return cem_minimize(costs, init_mean, initial_var, low, high, key, config.cem)
 
-    def relabel(model, states, key):
+    def relabel_keyed(model, states, keys, chunk=None):
         states = jnp.asarray(states, jnp.float32)
         n = states.shape[0]
-        chunk = min(config.relabel_chunk, n)
+        if keys.shape[0] != n:
+            raise ValueError(f"relabel_keyed: {n} states but {keys.shape[0]} keys")
+        chunk = max(1, min(config.relabel_chunk if chunk is None else chunk, n))
         num_chunks = -(-n // chunk)
-        keys = jax.random.split(key, n)
 
         def first_action(obs, k):
             return plan(model, obs, k, initial_mean)[0][0]
@@ -147,8 +174,14 @@ def make_planner(env, config: PlannerConfig = PlannerConfig()) -> Planner:
         actions = jax.lax.map(lambda xs: jax.vmap(first_action)(*xs), chunked)
         return actions.reshape(num_chunks * chunk, -1)[:n]
 
-    def mpc_episode(model, key):
-        reset_key, plan_key = jax.random.split(key)
+    def relabel(model, states, key):
+        return relabel_keyed(model, states, jax.random.split(key, jnp.shape(states)[0]))
+
+    def mpc_episode(model, key, reset_key=None):
+        if reset_key is None:
+            reset_key, plan_key = jax.random.split(key)
+        else:
+            plan_key = key
         state = env.reset(reset_key)
 
         def body(carry, step_key):
@@ -166,6 +199,7 @@ def make_planner(env, config: PlannerConfig = PlannerConfig()) -> Planner:
                           returns=jnp.sum(rewards))
 
     return Planner(plan=jax.jit(plan), relabel=jax.jit(relabel),
+                   relabel_keyed=jax.jit(relabel_keyed, static_argnames="chunk"),
                    mpc_episode=jax.jit(mpc_episode), score=jax.jit(score),
                    initial_mean=initial_mean, config=config)
 

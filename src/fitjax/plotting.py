@@ -1,5 +1,7 @@
 """Training curves (the paper's Figures 1c/1d/2): learner, supervisor and PETS return per
-iteration, several runs overlaid. ``python -m fitjax.plotting RUN [RUN ...] --out FIG.png``."""
+iteration on the run's fixed evaluation episodes (``fitjax.evaluation``), plus the return of
+each iteration's collection rollout (faint), several runs overlaid.
+``python -m fitjax.plotting RUN [RUN ...] --out FIG.png``."""
 
 from __future__ import annotations
 
@@ -9,8 +11,9 @@ import sys
 
 from fitjax.runs import read_metrics
 
-CURVES = (("learner_return", "learner", "-"), ("supervisor_return", "supervisor", "--"),
-          ("pets_return", "PETS", ":"))
+# (metric, label, line style, alpha)
+CURVES = (("learner_return", "learner", "-", 1.0), ("supervisor_return", "supervisor", "--", 1.0),
+          ("pets_return", "PETS", ":", 1.0), ("collection_return", "collection rollout", "-", 0.35))
 
 
 def robust_lower_limit(values, spread: float = 6.0) -> float | None:
@@ -42,12 +45,13 @@ def plot_returns(run_dirs: list[str], out_path: str, title: str | None = None) -
     for run in run_dirs:
         rows = read_metrics(run)
         name = os.path.basename(os.path.normpath(run))
-        for key, label, style in CURVES:
+        for key, label, style, alpha in CURVES:
             pts = [(r["iteration"], r[key]) for r in rows if r.get(key) is not None]
             if pts:
                 xs, ys = zip(*pts)
                 all_ys.extend(ys)
-                ax.plot(xs, ys, style, marker="." if len(xs) < 30 else None,
+                ax.plot(xs, ys, style, marker="." if len(xs) < 30 else None, alpha=alpha,
+                        lw=1.0 if alpha < 1 else 1.5,
                         label=f"{label} ({name})" if len(run_dirs) > 1 else label)
                 drawn += 1
     if not drawn:

@@ -7,7 +7,14 @@ Stored FIT data, all padded to ``T`` states per iteration:
 * learner params θ_i stacked along a leading axis ``[N, ...]``.
 
 Linear params are ``{"W": [A, O], "b": [A]}`` (:func:`fitjax.learners.linear_apply`).
-Everything here is a pure, jittable function (Python-level options are static).
+Everything here is a pure, jittable function (Python-level options are static), except
+:func:`running_hindsight_linear` and :func:`strong_convexity`, which solve small systems in
+float64 NumPy on the host (near-singular designs need it).
+
+``Regret_n = Σ_{i≤n} l_i(θ_i) − min_θ Σ_{i≤n} l_i(θ)`` (§3.1 (4) at horizon n): the hindsight
+optimum θ*_n of the first n losses for each n (:func:`running_hindsight_linear`; for a
+nonlinear learner :func:`hindsight_mlp` at :func:`regret_points`), then
+:func:`regret_at_points`.
 
 Ridge convention (one for every function with a ``ridge`` argument): the per-iteration loss is
 
@@ -26,6 +33,7 @@ from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 
 from fitjax.learners import linear_apply, masked_mean
@@ -179,12 +187,14 @@ def supervisor_convergence(labels_i, labels_final, mask) -> jax.Array:
     return jax.vmap(masked_mean)(jnp.linalg.norm(diff, axis=-1), mask)
 
 
-def growth_exponent(curve, start_fraction: float = 0.5) -> jax.Array:
+def growth_exponent(curve, start_fraction: float = 0.5, n=None) -> jax.Array:
     """Least-squares slope of log Regret_n vs log n over n > start_fraction·N with
-    Regret_n > 0 (sublinear growth: < 1; O(log N): → 0). NaN with fewer than 2 points."""
+    Regret_n > 0 (sublinear growth: < 1; O(log N): → 0). NaN with fewer than 2 points.
+    ``n``: the horizons of ``curve`` (default 1..len(curve)); N is the largest."""
     curve = jnp.asarray(curve, jnp.float32)
-    n = jnp.arange(1, curve.shape[0] + 1, dtype=jnp.float32)
-    use = ((n > start_fraction * curve.shape[0]) & (curve > 0)).astype(jnp.float32)
+    n = (jnp.arange(1, curve.shape[0] + 1, dtype=jnp.float32) if n is None
+         else jnp.asarray(n, jnp.float32))
+    use = ((n > start_fraction * jnp.max(n)) & (curve > 0)).astype(jnp.float32)
     lx, ly = jnp.log(n), jnp.log(jnp.where(use > 0, curve, 1.0))
     mx, my = masked_mean(lx, use), masked_mean(ly, use)
     slope = jnp.sum(use * (lx - mx) * (ly - my)) / jnp.maximum(
@@ -282,3 +292,71 @@ def theorem1_bound(alpha, G, delta, D, f, ridge_grad=0.0) -> jax.Array:
     supervisor = jnp.where(cum_f > 0, 2.0 * G * D * cum_f, 0.0)
     d_eff = effective_delta(G, delta, ridge_grad)
     return 2.0 * G**2 * d_eff**2 / alpha * (1.0 + jnp.log(n)) + supervisor
+
+
+# --------------------------------------------------------------------------------------
+# Regret at every horizon n: the hindsight optimum of the first n losses
+# --------------------------------------------------------------------------------------
+
+
+def running_hindsight_linear(states, labels, mask, rcond: float = 1e-10) -> dict:
+    """θ*_n = argmin_θ Σ_{i≤n} l_i(π_θ, ψ) for n = 1..N (linear policy, no ridge, no ball),
+    stacked ``{"W": [N, A, O], "b": [N, A]}``.
+
+    Closed form from running sufficient statistics of ``x = [s, 1]`` with weights 1/|S_i|:
+    ``H_n = Σ_{i≤n} E_{S_i}[x xᵀ]``, ``C_n = Σ_{i≤n} E_{S_i}[x yᵀ]``, ``Θ_n = H_n⁺ C_n`` (the
+    minimum-norm minimiser when H_n is singular, e.g. Reacher's goal columns, constant within
+    one rollout; eigenvalues below ``rcond`` times the largest count as zero). Float64 NumPy.
+    """
+    states, labels, mask = (np.asarray(v, np.float64) for v in (states, labels, mask))
+    keep = mask[..., None] > 0
+    x = np.where(keep, states, 0.0)
+    x = np.concatenate([x, mask[..., None]], -1)  # [s, 1] on valid rows, 0 on padding
+    y = np.where(keep, labels, 0.0)
+    w = mask / np.maximum(mask.sum(1, keepdims=True), 1.0)
+    h = np.cumsum(np.einsum("nt,nti,ntj->nij", w, x, x), axis=0)
+    c = np.cumsum(np.einsum("nt,nti,nta->nia", w, x, y), axis=0)
+    lam, q = np.linalg.eigh(h)
+    keep_eig = lam > rcond * np.maximum(lam[:, -1:], 1e-300)
+    inv = np.where(keep_eig, 1.0 / np.where(keep_eig, lam, 1.0), 0.0)
+    theta = np.einsum("nij,nj,nkj,nka->nia", q, inv, q, c)  # [N, O+1, A]
+    return {"W": jnp.asarray(np.swapaxes(theta[:, :-1], 1, 2), jnp.float32),
+            "b": jnp.asarray(theta[:, -1], jnp.float32)}
+
+
+def regret_points(num_iterations: int, count: int = 10) -> np.ndarray:
+    """Horizons n at which a nonlinear learner's hindsight optimum is trained: log-spaced
+    from 1, plus a few in the second half (where the growth exponent is fitted), and N."""
+    log = np.geomspace(1, num_iterations, count)
+    late = np.linspace(num_iterations / 2, num_iterations, 4)
+    return np.unique(np.clip(np.round(np.concatenate([log, late])), 1, num_iterations)
+                     ).astype(int)
+
+
+def regret_at_points(losses_theta_i, hindsight_losses, points) -> jax.Array:
+    """``Regret_n = Σ_{i≤n} l_i(θ_i) − Σ_{i≤n} l_i(θ*_n)`` for each n of ``points``.
+
+    ``hindsight_losses [M, N]``: row m holds l_i(θ*_{points[m]}) for every iteration i."""
+    losses = jnp.asarray(losses_theta_i)
+    points = jnp.asarray(points)
+    upto = (jnp.arange(losses.shape[0])[None, :] < points[:, None]).astype(losses.dtype)
+    return jnp.sum(upto * (losses[None, :] - jnp.asarray(hindsight_losses)), axis=1)
+
+
+def strong_convexity(states, mask, ridge: float = 0.0) -> dict:
+    """α of the per-iteration loss l_i for the linear policy, ``min_i (2 λ_min(E_{S_i}[x xᵀ])
+    + λ)``, in float64, and whether it is degenerate (λ_min below 1e-9 of λ_max: a direction
+    of θ the data do not see, e.g. a goal column constant within S_i and so collinear with
+    the intercept). Theorem 1 is vacuous (its first term infinite) when α = 0."""
+    states, mask = np.asarray(states, np.float64), np.asarray(mask, np.float64)
+    x = np.concatenate([np.where(mask[..., None] > 0, states, 0.0), mask[..., None]], -1)
+    w = mask / np.maximum(mask.sum(1, keepdims=True), 1.0)
+    second = np.einsum("nt,nti,ntj->nij", w, x, x)
+    lam = np.linalg.eigvalsh(second)
+    nonempty = mask.sum(1) > 0
+    lam_min, lam_max = lam[nonempty, 0], lam[nonempty, -1]
+    degenerate = lam_min <= 1e-9 * np.maximum(lam_max, 1e-300)
+    alpha = float(np.min(2.0 * np.where(degenerate, 0.0, lam_min) + ridge)) if lam_min.size \
+        else float(ridge)
+    return {"alpha": alpha, "degenerate_iterations": int(np.sum(degenerate)),
+            "iterations": int(lam_min.size)}

@@ -27,6 +27,13 @@ class Trajectory:
 def episode(env, policy: Policy, params: Any, key: jax.Array) -> Trajectory:
     """One episode of ``env.horizon`` steps (``lax.scan``); pure, so it can sit inside jit/vmap."""
     reset_key, act_key = jax.random.split(key)
+    return episode_from(env, policy, params, reset_key, act_key)
+
+
+def episode_from(env, policy: Policy, params: Any, reset_key: jax.Array,
+                 key: jax.Array) -> Trajectory:
+    """One episode started at ``env.reset(reset_key)``, the policy's randomness from ``key``
+    (a fixed ``reset_key`` gives the same goal / initial state whatever the policy)."""
     state = env.reset(reset_key)
 
     def body(state, step_key):
@@ -36,7 +43,7 @@ def episode(env, policy: Policy, params: Any, key: jax.Array) -> Trajectory:
         return next_state, out
 
     _, (obs, actions, rewards, next_obs) = jax.lax.scan(
-        body, state, jax.random.split(act_key, env.horizon)
+        body, state, jax.random.split(key, env.horizon)
     )
     return Trajectory(obs=obs, actions=actions, rewards=rewards, next_obs=next_obs,
                       returns=jnp.sum(rewards))

@@ -10,14 +10,48 @@ from typing import Any, Iterable
 
 import numpy as np
 
+from fitjax.config import ALGORITHM_VERSION
+
 METRICS_FILE = "metrics.jsonl"
 CONFIG_FILE = "config.json"
 VERSIONS_FILE = "versions.json"
+SUMMARY_FILE = "summary.json"
+EVALUATED = ("learner", "supervisor", "pets")  # the policies of fitjax.evaluation's protocol
 CHECKPOINT_DIR = "checkpoints"
 
 
+def git_state(directory: str | None = None) -> dict[str, str]:
+    """``fitjax-commit`` (``git rev-parse HEAD``) and ``fitjax-tree`` (``clean``/``dirty``) of
+    the git checkout holding ``directory`` (default: this package's source), or ``unknown``
+    for both when it is not a git checkout of fitjax or git is missing. Never raises."""
+    import subprocess
+
+    directory = directory or os.path.dirname(os.path.abspath(__file__))
+    unknown = {"fitjax-commit": "unknown", "fitjax-tree": "unknown"}
+
+    def git(*argv: str) -> str | None:
+        try:
+            done = subprocess.run(["git", "-C", directory, *argv], capture_output=True,
+                                  text=True, timeout=10, stdin=subprocess.DEVNULL)
+        except (OSError, subprocess.SubprocessError, ValueError):
+            return None
+        return done.stdout if done.returncode == 0 else None
+
+    # the package must be tracked there: a non-editable install inside some other checkout
+    # (a virtual env in the repository, say) must not report that checkout's commit
+    if git("ls-files", "--error-unmatch", "--", "__init__.py") is None:
+        return unknown
+    commit = (git("rev-parse", "HEAD") or "").strip()
+    status = git("status", "--porcelain")
+    if not commit:
+        return unknown
+    tree = "unknown" if status is None else ("dirty" if status.strip() else "clean")
+    return {"fitjax-commit": commit, "fitjax-tree": tree}
+
+
 def versions() -> dict[str, str]:
-    """Versions of the packages and machine a run used."""
+    """Versions of the packages and machine a run used, and the git commit of fitjax's
+    source (see :func:`git_state`)."""
     from importlib.metadata import PackageNotFoundError, version
 
     out = {"python": platform.python_version(), "machine": platform.machine(),
@@ -28,6 +62,8 @@ def versions() -> dict[str, str]:
             out[pkg] = version(pkg)
         except PackageNotFoundError:
             out[pkg] = "not installed"
+    out.update(git_state())
+    out["fitjax-algorithm"] = str(ALGORITHM_VERSION)
     return out
 
 
@@ -92,14 +128,19 @@ def summarize_returns(rows: list[dict[str, Any]], key: str, last: int = 3) -> st
 
 
 def restore_run(run_dir: str):
-    """``(config, env, state, iteration)`` from a run folder's config and last checkpoint.
+    """``(config, env, state, iteration)`` from a run folder's config and newest checkpoint
+    that restores (a warning on stderr names any newer one that does not). For a run that was
+    extended to more iterations, a checkpoint from before the extension restores too, grown
+    to the current config (:func:`fitjax.extend.restore_latest`).
 
-    Raises ``FileNotFoundError`` (not a run folder) or ``CheckpointError`` (no/corrupt
-    checkpoint) with a message naming the folder.
+    Raises ``FileNotFoundError`` (not a run folder) or ``CheckpointError`` (no checkpoint,
+    or none restores) with a message naming the folder.
     """
+    import sys
+
     import jax
 
-    from fitjax import checkpoint
+    from fitjax import checkpoint, extend
     from fitjax.cli import make_algorithm
     from fitjax.config import config_from_dict
 
@@ -111,5 +152,78 @@ def restore_run(run_dir: str):
     cfg = config_from_dict(saved["config"])
     env, init, _ = make_algorithm(cfg)
     like = jax.eval_shape(init, jax.random.PRNGKey(0))
-    state, step = checkpoint.restore(os.path.join(os.path.abspath(run_dir), CHECKPOINT_DIR), like)
+    ckpt_dir = os.path.join(os.path.abspath(run_dir), CHECKPOINT_DIR)
+    state, step, skipped = extend.restore_latest(ckpt_dir, cfg, env,
+                                                 saved.get("extended_from", ()), like=like)
+    if skipped:
+        print(checkpoint.describe_skipped(ckpt_dir, skipped, step), file=sys.stderr)
     return cfg, env, state, step
+
+
+def final_evaluations(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """For each evaluated policy, its newest evaluation in ``rows`` (fitjax.evaluation's metrics)."""
+    out = {}
+    for who in EVALUATED:
+        done = [r for r in rows if r.get(f"{who}_return") is not None]
+        if not done:
+            continue
+        r = done[-1]
+        episodes = [x for x in r.get(f"{who}_episode_returns") or [] if x is not None]
+        out[who] = {
+            "iteration": r["iteration"],
+            "return_mean": r[f"{who}_return"],
+            "return_std": r.get(f"{who}_return_std"),
+            "final_distance_mean": r.get(f"{who}_final_distance"),
+            "success_rate": r.get(f"{who}_success_rate"),
+            "episodes": len(episodes),
+        }
+    return out
+
+
+def run_summary(config, seed: int, rows: list[dict[str, Any]], commit: str = "unknown"
+                ) -> dict[str, Any]:
+    """What a finished (or interrupted) run reached: its final evaluations, collection returns,
+    wall-clock and the commit it ran at. Paths inside are never absolute."""
+    completed = max((r.get("iteration", 0) for r in rows), default=0)
+    collection = [r["collection_return"] for r in rows if r.get("collection_return") is not None]
+    return {
+        "algo": config.algo,
+        "env": config.env,
+        "learner": config.learner.kind if config.algo == "fit" else None,
+        "preset": config.preset,
+        "seed": seed,
+        "iterations": config.iterations,
+        "iterations_completed": completed,
+        "finished": completed >= config.iterations,
+        "final": final_evaluations(rows),
+        "collection_return_last10_mean": (sum(collection[-10:]) / len(collection[-10:])
+                                          if collection else None),
+        "train_seconds": float(sum(r.get("seconds") or 0.0 for r in rows)),
+        "commit": commit,
+    }
+
+
+def write_summary(run_dir: str, config, seed: int, rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Write :func:`run_summary` as ``summary.json`` beside the metrics; returns it."""
+    commit = "unknown"
+    try:  # the commit the run started at, as versions.json recorded it
+        with open(os.path.join(run_dir, VERSIONS_FILE)) as f:
+            commit = json.load(f).get("fitjax-commit", "unknown")
+    except (OSError, ValueError):
+        pass
+    summary = run_summary(config, seed, rows, commit)
+    with open(os.path.join(run_dir, SUMMARY_FILE), "w") as f:
+        json.dump(summary, f, indent=2)
+    return summary
+
+
+def format_final(summary: dict[str, Any]) -> str:
+    """One line per evaluated policy of a :func:`run_summary`."""
+    lines = []
+    for who, r in summary["final"].items():
+        std = f" ± {r['return_std']:.1f}" if r.get("return_std") is not None else ""
+        dist = (f", final distance {r['final_distance_mean']:.3f} m"
+                if r.get("final_distance_mean") is not None else "")
+        lines.append(f"final {who} (iteration {r['iteration']}, {r['episodes']} evaluation "
+                     f"episodes): return {r['return_mean']:.1f}{std}{dist}")
+    return "\n".join(lines) or "final: no evaluation ran"

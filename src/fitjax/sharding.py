@@ -25,6 +25,8 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
+from fitjax.planner import pad_to_multiple
+
 __all__ = ["make_mesh", "pad_to_multiple", "sharded_relabel", "sharded_seeds"]
 
 
@@ -39,32 +41,6 @@ def _axis(mesh: Mesh) -> tuple[str, int]:
         raise ValueError(f"want a 1-D mesh, got axes {mesh.axis_names} of shape {dict(mesh.shape)}")
     name = mesh.axis_names[0]
     return name, int(mesh.shape[name])
-
-
-def pad_to_multiple(x: jax.Array, multiple: int) -> jax.Array:
-    """Pad ``x[N, ...]`` with copies of its last row to a multiple of ``multiple`` rows."""
-    n = x.shape[0]
-    if n < 1:
-        raise ValueError("cannot pad an empty array")
-    pad = -n % multiple
-    if not pad:
-        return x
-    return jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)], axis=0)
-
-
-def _relabel_with_keys(planner, model, states, keys, chunk: int):
-    """``planner.relabel``'s computation with explicit per-state keys (chunked vmap in lax.map)."""
-    n = states.shape[0]
-    chunk = max(1, min(chunk, n))
-    num_chunks = -(-n // chunk)
-
-    def first_action(obs, k):
-        return planner.plan(model, obs, k, planner.initial_mean)[0][0]
-
-    xs = (pad_to_multiple(states, chunk).reshape(num_chunks, chunk, *states.shape[1:]),
-          pad_to_multiple(keys, chunk).reshape(num_chunks, chunk, *keys.shape[1:]))
-    actions = jax.lax.map(lambda c: jax.vmap(first_action)(*c), xs)
-    return actions.reshape(num_chunks * chunk, -1)[:n]
 
 
 def sharded_relabel(planner, model, states, key, mesh: Mesh | None = None, chunk: int | None = None):
@@ -102,7 +78,7 @@ def _sharded_relabel_fn(planner, mesh, name, chunk):
     fn = _RELABEL_CACHE.get(cache_key)
     if fn is None:
         def local(model, states, keys):
-            return _relabel_with_keys(planner, model, states, keys, chunk)
+            return planner.relabel_keyed(model, states, keys, chunk=chunk)
 
         mapped = jax.shard_map(local, mesh=mesh, in_specs=(P(), P(name), P(name)),
                                out_specs=P(name), check_vma=False)

@@ -32,3 +32,10 @@ def masked_mean_std(x: jax.Array, weights: jax.Array, min_std: float = 1e-6):
     mean = jnp.where(constant, first, masked_mean(x, weights))
     std = jnp.sqrt(masked_mean(jnp.square(x - mean), weights))
     return mean, jnp.where(std < min_std * (1.0 + jnp.abs(mean)), 1.0, std)
+
+
+def nonfinite(tree) -> jax.Array:
+    """True if any floating leaf of ``tree`` holds a NaN or inf."""
+    flags = [~jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)
+             if jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating)]
+    return jnp.any(jnp.stack(flags)) if flags else jnp.zeros((), bool)

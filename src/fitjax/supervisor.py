@@ -59,3 +59,14 @@ def add_transitions(buffer: Buffer, traj: Trajectory) -> Buffer:
     flat = lambda x: x.reshape((-1,) + x.shape[2:])
     return buffer_add(buffer, {"obs": flat(traj.obs), "action": flat(traj.actions),
                                "next_obs": flat(traj.next_obs)})
+
+
+def supervisor_label_key(run_key: jax.Array) -> jax.Array:
+    """The constant key of a run whose ``fold_in`` by row labels each visited state."""
+    return jax.random.fold_in(run_key, 0x6C61626C)  # "labl": apart from the training keys
+
+
+def row_keys(label_key: jax.Array, rows: jax.Array) -> jax.Array:
+    """``[N, 2]`` keys ``fold_in(label_key, row)``: a state's labelling randomness depends on
+    its row only, so two supervisors labelling it see common random numbers."""
+    return jax.vmap(lambda r: jax.random.fold_in(label_key, r))(jnp.asarray(rows, jnp.uint32))

@@ -1,0 +1,540 @@
+"""The paper's experiments as one resumable study: Table 1 and Figures 1-2.
+
+    python -m fitjax.study table1 --out benchmarks/results/table1 [--tasks reacher pusher]
+        [--learners linear mlp] [--seeds 0 1 2] [--preset cpu] [--iterations 100] [--jobs 1]
+        [--runs-dir runs/table1] [--regret-states 30] [--render-only] [-- EXTRA TRAIN.PY FLAGS]
+
+One *cell* per task x {FIT linear, FIT MLP, PETS} x seed, each an ordinary ``train.py`` run
+(``runs-dir/<cell>``, with checkpoints: resume, evaluate and plot it like any run). A cell
+whose compact results are already in ``--out/<cell>/`` (committed to git, say) is done and
+skipped; an interrupted one resumes from its checkpoints. After every finished cell the study
+copies its compact results (``metrics.jsonl``, ``config.json``, ``versions.json``,
+``summary.json``, ``regret.json``; never checkpoints) to ``--out/<cell>/`` and renders, from
+whatever has finished:
+
+* ``table1.md``: the paper's Table 1 beside ours (final learner, supervisor and PETS returns
+  of the evaluation protocol of :mod:`fitjax.evaluation` at the last iteration, mean ± std
+  over seeds), seeds finished, learner/PETS ratio and the paper's "within 16% of PETS" claim;
+* ``figure1.png`` (Reacher and Pusher regret of the linear learner; training curves of the
+  linear learner, its supervisor and PETS) and ``figure2.png`` (the curves for the MLP
+  learner): mean and min-max band over seeds, the paper's final values as marks and the
+  zero-action return as a baseline;
+* ``summary.json``: every cell's seed, iterations completed, final returns, final goal
+  distance, success rate, wall-clock and commit.
+
+Cells are grouped by *version*: the run configuration (without algo, learner and seed) and
+``fitjax.ALGORITHM_VERSION``. Cells of different versions are never mixed in one row: each
+version gets its own table, labelled with its commits.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import time
+from typing import Any, Iterable
+
+PAPER_TABLE1 = {  # (learner, supervisor, PETS) final training returns after 100 iterations
+    ("reacher", "linear"): (-34.70, -45.20, -44.08),
+    ("reacher", "mlp"): (-31.67, -49.21, -44.08),
+    ("pusher", "linear"): (-77.33, -98.63, -59.41),
+    ("pusher", "mlp"): (-70.48, -61.72, -59.41),
+}
+WITHIN = 0.16  # the paper's claim: FIT's learner within 16% of PETS
+COMPACT_FILES = ("metrics.jsonl", "config.json", "versions.json", "summary.json",
+                 "evaluation.json", "regret.json")
+BASELINES_FILE = "baselines.json"
+
+
+@dataclasses.dataclass(frozen=True)
+class Cell:
+    """One run of the study."""
+
+    task: str
+    algo: str  # "fit" | "pets"
+    learner: str | None  # FIT's learner kind; None for PETS
+    seed: int
+
+    @property
+    def name(self) -> str:
+        kind = f"fit-{self.learner}" if self.algo == "fit" else "pets"
+        return f"{self.task}-{kind}-s{self.seed}"
+
+    def train_argv(self, preset: str, iterations: int, out: str, regret_states: int | None,
+                   extra: Iterable[str] = ()) -> list[str]:
+        """``train.py`` flags for this cell (``--resume`` is added by the caller)."""
+        argv = ["--env", self.task, "--algo", self.algo, "--preset", preset,
+                "--iterations", str(iterations), "--seed", str(self.seed), "--out", out,
+                "--checkpoint-every", "10", "--no-plot"]
+        if self.algo == "fit":
+            argv += ["--learner", self.learner, "--regret"]
+            if regret_states:
+                argv += ["--regret-states", str(regret_states)]
+        return argv + list(extra)
+
+
+def make_cells(tasks: Iterable[str], learners: Iterable[str], seeds: Iterable[int]) -> list[Cell]:
+    """Every cell, seed-major (a finished seed gives a whole row first): per seed and task,
+    FIT with each learner, then PETS."""
+    out = []
+    for seed in seeds:
+        for task in tasks:
+            out += [Cell(task, "fit", learner, seed) for learner in learners]
+            out.append(Cell(task, "pets", None, seed))
+    return out
+
+
+# ------------------------------------------------------------------------ reading results
+def _read_json(path: str) -> Any:
+    with open(path) as f:
+        return json.load(f)
+
+
+def version_key(config: dict, versions: dict) -> str:
+    """What must agree for two cells to share a table: the run configuration without the
+    algorithm, learner and seed, and the code's algorithm version."""
+    shared = {k: v for k, v in config.items() if k not in ("algo", "learner")}
+    blob = json.dumps({"config": shared, "algorithm": versions.get("fitjax-algorithm", "?")},
+                      sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:10]
+
+
+def load_cell(folder: str) -> dict | None:
+    """A finished or partial cell's compact results, or None if it has no summary."""
+    if not os.path.exists(os.path.join(folder, "summary.json")):
+        return None
+    from fitjax.runs import read_metrics
+
+    saved = _read_json(os.path.join(folder, "config.json"))
+    versions_path = os.path.join(folder, "versions.json")
+    versions = _read_json(versions_path) if os.path.exists(versions_path) else {}
+    regret_path = os.path.join(folder, "regret.json")
+    return {
+        "name": os.path.basename(os.path.normpath(folder)),
+        "config": saved["config"],
+        "seed": saved["seed"],
+        "summary": _read_json(os.path.join(folder, "summary.json")),
+        "metrics": read_metrics(folder),
+        "regret": _read_json(regret_path) if os.path.exists(regret_path) else None,
+        "version": version_key(saved["config"], versions),
+        "algorithm": versions.get("fitjax-algorithm", "?"),
+        "commit": versions.get("fitjax-commit", "unknown"),
+    }
+
+
+def is_finished(results_dir: str, cell: Cell, iterations: int) -> bool:
+    """The cell's compact results are in ``results_dir`` for the whole run (and its regret)."""
+    path = os.path.join(results_dir, cell.name, "summary.json")
+    if not os.path.exists(path):
+        return False
+    s = _read_json(path)
+    done = s.get("finished") and s.get("iterations") == iterations
+    if cell.algo == "fit":
+        done = done and os.path.exists(os.path.join(results_dir, cell.name, "regret.json"))
+    return bool(done)
+
+
+def collect(run_dir: str, dest: str) -> list[str]:
+    """Copy a run folder's compact results (never checkpoints) to ``dest``."""
+    os.makedirs(dest, exist_ok=True)
+    copied = []
+    for name in COMPACT_FILES:
+        src = os.path.join(run_dir, name)
+        if os.path.exists(src):
+            shutil.copyfile(src, os.path.join(dest, name))
+            copied.append(name)
+    return copied
+
+
+# ------------------------------------------------------------------------ rendering
+def _mean_std(values: list[float]) -> tuple[float, float] | None:
+    values = [v for v in values if v is not None and math.isfinite(v)]
+    if not values:
+        return None
+    m = sum(values) / len(values)
+    return m, math.sqrt(sum((v - m) ** 2 for v in values) / len(values))
+
+
+def _fmt(ms: tuple[float, float] | None, n: int | None = None) -> str:
+    if ms is None:
+        return "—"
+    return f"{ms[0]:.1f} ± {ms[1]:.1f}" + (f" ({n})" if n is not None else "")
+
+
+def _final(cell: dict, who: str, field: str = "return_mean") -> float | None:
+    r = cell["summary"].get("final", {}).get(who)
+    if not r or r.get("iteration") != cell["summary"].get("iterations"):
+        return None  # only the evaluation after the last iteration counts as final
+    return r.get(field)
+
+
+def table_rows(cells: list[dict]) -> list[dict]:
+    """One row per (version, task, learner) with the final values over finished seeds."""
+    finished = [c for c in cells if c["summary"].get("finished")]
+    rows = []
+    for version in sorted({c["version"] for c in finished}):
+        group = [c for c in finished if c["version"] == version]
+        tasks = sorted({c["config"]["env"] for c in group}, key=lambda t: (t != "reacher", t))
+        for task in tasks:
+            pets = [c for c in group if c["config"]["env"] == task and c["config"]["algo"] == "pets"]
+            learners = sorted({c["config"]["learner"]["kind"] for c in group
+                               if c["config"]["env"] == task and c["config"]["algo"] == "fit"})
+            for learner in learners or ([None] if pets else []):
+                fit = [c for c in group if c["config"]["env"] == task and c["config"]["algo"] == "fit"
+                       and c["config"]["learner"]["kind"] == learner]
+                row = {
+                    "version": version, "task": task, "learner": learner,
+                    "section": (group[0]["config"]["preset"], group[0]["config"]["iterations"],
+                                group[0]["algorithm"]),
+                    "preset": group[0]["config"]["preset"],
+                    "iterations": group[0]["config"]["iterations"],
+                    "commits": sorted({c["commit"][:8] for c in fit + pets}),
+                    "fit_seeds": sorted(c["seed"] for c in fit),
+                    "pets_seeds": sorted(c["seed"] for c in pets),
+                    "learner_return": _mean_std([_final(c, "learner") for c in fit]),
+                    "supervisor_return": _mean_std([_final(c, "supervisor") for c in fit]),
+                    "pets_return": _mean_std([_final(c, "pets") for c in pets]),
+                    "learner_distance": _mean_std([_final(c, "learner", "final_distance_mean")
+                                                   for c in fit]),
+                    "pets_distance": _mean_std([_final(c, "pets", "final_distance_mean")
+                                                for c in pets]),
+                    "paper": PAPER_TABLE1.get((task, learner)),
+                }
+                rows.append(row)
+    return rows
+
+
+def within_claim(learner: float, pets: float, within: float = WITHIN) -> bool:
+    """The paper's claim: the learner's return is at most ``within`` worse than PETS's."""
+    return learner >= pets - within * abs(pets)
+
+
+def render_table(rows: list[dict]) -> str:
+    lines = ["# Table 1: final returns after the last iteration", "",
+             "Mean ± std over seeds (seeds finished in brackets) of the evaluation after the last "
+             "iteration (`fitjax.evaluation`: the learner on 5 fixed episodes, the supervisor "
+             "and PETS's controller on the first 3 of them). Ratio: learner / PETS (returns are "
+             "negative: < 1 means the learner is better). Within 16%: the learner's return is at "
+             "most 16% worse than PETS's (the paper's claim).", ""]
+    for section in sorted(dict.fromkeys(r["section"] for r in rows)):
+        vrows = [r for r in rows if r["section"] == section]
+        commits = sorted({c for r in vrows for c in r["commits"]})
+        lines += [f"## Preset `{section[0]}`, {section[1]} iterations, algorithm version "
+                  f"{section[2]} (commits {', '.join(commits)})", "",
+                  "Rows of one task and learner with different configurations are never "
+                  "averaged together: each configuration (column *config*) is its own row.", "",
+                  "| task | learner | config | paper: learner / supervisor / PETS | ours: learner | "
+                  "ours: supervisor | ours: PETS | learner / PETS (paper) | within 16% (paper) | "
+                  "final distance m: learner / PETS |",
+                  "|---|---|---|---|---:|---:|---:|---:|---|---|"]
+        for r in vrows:
+            paper = r["paper"]
+            paper_txt = " / ".join(f"{v:.2f}" for v in paper) if paper else "—"
+            ratio = claim = "—"
+            if r["learner_return"] and r["pets_return"]:
+                lr, pr = r["learner_return"][0], r["pets_return"][0]
+                ratio = f"{lr / pr:.2f}"
+                claim = "holds" if within_claim(lr, pr) else "does not hold"
+            if paper:
+                ratio += f" ({paper[0] / paper[2]:.2f})"
+                claim += f" ({'holds' if within_claim(paper[0], paper[2]) else 'does not hold'})"
+            dist = f"{_fmt(r['learner_distance']).split(' ±')[0]} / {_fmt(r['pets_distance']).split(' ±')[0]}"
+            lines.append(
+                f"| {r['task']} | {r['learner'] or '—'} | {r['version']} | {paper_txt} | "
+                f"{_fmt(r['learner_return'], len(r['fit_seeds']))} | "
+                f"{_fmt(r['supervisor_return'], len(r['fit_seeds']))} | "
+                f"{_fmt(r['pets_return'], len(r['pets_seeds']))} | {ratio} | {claim} | {dist} |")
+        lines.append("")
+    if not rows:
+        lines.append("No cell has finished yet.")
+    return "\n".join(lines) + "\n"
+
+
+def study_summary(cells: list[dict]) -> list[dict]:
+    """Every cell: seed, iterations, final returns / distances / success, wall-clock, commit."""
+    out = []
+    for c in sorted(cells, key=lambda c: c["name"]):
+        s = c["summary"]
+        out.append({
+            "cell": c["name"], "task": c["config"]["env"], "algo": c["config"]["algo"],
+            "learner": c["config"]["learner"]["kind"] if c["config"]["algo"] == "fit" else None,
+            "seed": c["seed"], "preset": c["config"]["preset"], "version": c["version"],
+            "iterations": s.get("iterations"), "iterations_completed": s.get("iterations_completed"),
+            "finished": s.get("finished"), "final": s.get("final"),
+            "train_seconds": s.get("train_seconds"), "commit": c["commit"],
+            "regret_final": c["regret"]["regret"][-1] if c["regret"] else None,
+            "regret_growth_exponent": c["regret"]["growth_exponent"] if c["regret"] else None,
+        })
+    return out
+
+
+def _curve(cells: list[dict], key: str):
+    """Iterations and the mean / min / max over cells of a metric (only where all have it)."""
+    import numpy as np
+
+    per = [{r["iteration"]: r[key] for r in c["metrics"] if r.get(key) is not None} for c in cells]
+    common = sorted(set.intersection(*(set(p) for p in per))) if per else []
+    if not common:
+        return None
+    vals = np.asarray([[p[i] for i in common] for p in per], np.float64)
+    return np.asarray(common), vals.mean(0), vals.min(0), vals.max(0)
+
+
+def _draw_curves(ax, cells: list[dict], task: str, learner: str, baseline: float | None) -> None:
+    fit = [c for c in cells if c["config"]["env"] == task and c["config"]["algo"] == "fit"
+           and c["config"]["learner"]["kind"] == learner]
+    pets = [c for c in cells if c["config"]["env"] == task and c["config"]["algo"] == "pets"]
+    styles = (("learner_return", fit, "learner", "C0"), ("supervisor_return", fit, "supervisor", "C1"),
+              ("pets_return", pets, "PETS", "C2"))
+    for key, group, label, color in styles:
+        curve = _curve(group, key) if group else None
+        if curve is None:
+            continue
+        x, mean, lo, hi = curve
+        ax.plot(x, mean, color=color, marker="." if x.size < 30 else None,
+                label=f"{label} ({len(group)} seed{'s' * (len(group) != 1)})")
+        ax.fill_between(x, lo, hi, color=color, alpha=0.2)
+    paper = PAPER_TABLE1.get((task, learner))
+    if paper:
+        for value, color in zip(paper, ("C0", "C1", "C2")):
+            ax.plot([100], [value], marker="*", ms=11, color=color, ls="none", mec="k", mew=0.5)
+        ax.plot([], [], marker="*", color="gray", ls="none", label="paper, final (Table 1)")
+    if baseline is not None:
+        ax.axhline(baseline, color="gray", ls=":", lw=1, label="zero action")
+    ax.set_title(f"{task.capitalize()} returns, {'linear' if learner == 'linear' else 'MLP'} learner")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("return")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+
+
+def _draw_regret(ax, cells: list[dict], task: str) -> None:
+    import numpy as np
+
+    fit = [c for c in cells if c["config"]["env"] == task and c["config"]["algo"] == "fit"
+           and c["config"]["learner"]["kind"] == "linear" and c["regret"]]
+    ax.set_title(f"Empirical regret of FIT on {task.capitalize()} (linear learner)")
+    ax.set_xlabel("iteration n")
+    ax.set_ylabel("Regret$_n$")
+    ax.grid(alpha=0.3)
+    if not fit:
+        ax.text(0.5, 0.5, "no finished cell yet", ha="center", transform=ax.transAxes)
+        return
+    n = np.asarray(fit[0]["regret"]["n"])
+    same = [c for c in fit if c["regret"]["n"] == list(n)]
+    vals = np.asarray([c["regret"]["regret"] for c in same])
+    exps = [c["regret"]["growth_exponent"] for c in same]
+    ax.plot(n, vals.mean(0), label=f"mean of {len(same)} seed{'s' * (len(same) != 1)} "
+                                   f"(growth exponents {', '.join(f'{e:.2f}' for e in exps)})")
+    ax.fill_between(n, vals.min(0), vals.max(0), alpha=0.2)
+    ax.plot(n, vals.mean(0)[-1] * n / n[-1], ":", color="gray", label="linear reference")
+    ax.legend(fontsize=7)
+
+
+def render_figures(cells: list[dict], out_dir: str, baselines: dict) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    finished = [c for c in cells if c["summary"].get("finished")]
+    versions = {c["version"] for c in finished}
+    if len(versions) > 1:  # figures show the version with most cells (the table shows all)
+        main_version = max(versions, key=lambda v: sum(c["version"] == v for c in finished))
+        finished = [c for c in finished if c["version"] == main_version]
+    paths = []
+    fig, axes = plt.subplots(2, 2, figsize=(12, 8.5))
+    for ax, task in zip(axes[0], ("reacher", "pusher")):
+        _draw_regret(ax, finished, task)
+    for ax, task in zip(axes[1], ("reacher", "pusher")):
+        _draw_curves(ax, finished, task, "linear", baselines.get(task))
+    fig.suptitle("Figure 1: FIT with a linear learner (a, b: regret; c, d: returns)")
+    fig.tight_layout()
+    paths.append(os.path.join(out_dir, "figure1.png"))
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.3))
+    for ax, task in zip(axes, ("reacher", "pusher")):
+        _draw_curves(ax, finished, task, "mlp", baselines.get(task))
+    fig.suptitle("Figure 2: FIT with a neural-network learner")
+    fig.tight_layout()
+    paths.append(os.path.join(out_dir, "figure2.png"))
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    return paths
+
+
+def zero_action_baselines(out_dir: str, tasks: Iterable[str], seeds: Iterable[int],
+                          episodes: int = 5) -> dict:
+    """Mean zero-action return on each seed's evaluation episodes, cached in baselines.json."""
+    path = os.path.join(out_dir, BASELINES_FILE)
+    cached = _read_json(path) if os.path.exists(path) else {}
+    missing = [t for t in tasks if t not in cached]
+    if missing:
+        import jax
+        import jax.numpy as jnp
+
+        from fitjax import envs, evaluation
+
+        for task in missing:
+            env = envs.make(task)
+            zero = lambda p, obs, k, a=env.action_size: jnp.zeros((a,), jnp.float32)  # noqa: E731
+            returns = []
+            for seed in seeds:
+                resets = evaluation.reset_keys(evaluation.evaluation_key(jax.random.PRNGKey(seed)),
+                                               episodes)
+                traj = jax.jit(lambda r: evaluation.policy_episodes(
+                    env, zero, None, r, jax.random.PRNGKey(0)))(resets)
+                returns.append(float(traj.returns.mean()))
+            cached[task] = sum(returns) / len(returns)
+        os.makedirs(out_dir, exist_ok=True)
+        with open(path, "w") as f:
+            json.dump(cached, f, indent=2, sort_keys=True)
+    return cached
+
+
+def render(out_dir: str, tasks: Iterable[str], seeds: Iterable[int]) -> dict:
+    """Table, figures and summary from every cell folder under ``out_dir``."""
+    cells = []
+    for name in sorted(os.listdir(out_dir)) if os.path.isdir(out_dir) else []:
+        folder = os.path.join(out_dir, name)
+        if os.path.isdir(folder):
+            cell = load_cell(folder)
+            if cell is not None:
+                cells.append(cell)
+    rows = table_rows(cells)
+    os.makedirs(out_dir, exist_ok=True)
+    with open(os.path.join(out_dir, "table1.md"), "w") as f:
+        f.write(render_table(rows))
+    with open(os.path.join(out_dir, "summary.json"), "w") as f:
+        json.dump(study_summary(cells), f, indent=2)
+    baselines = zero_action_baselines(out_dir, [t for t in tasks if t in ("reacher", "pusher")]
+                                      or list(tasks), seeds)
+    render_figures(cells, out_dir, baselines)
+    return {"cells": len(cells), "finished": sum(bool(c["summary"].get("finished")) for c in cells),
+            "rows": rows}
+
+
+# ------------------------------------------------------------------------ running
+def _train_command(argv: list[str]) -> list[str]:
+    return [sys.executable, "-m", "fitjax.cli", *argv]
+
+
+def run_cells(cells: list[Cell], args, extra: list[str]) -> int:
+    """Run every unfinished cell (``args.jobs`` at a time), collecting and rendering after each."""
+    todo = [c for c in cells if not is_finished(args.out, c, args.iterations)]
+    for c in cells:
+        if c not in todo:
+            print(f"[study] {c.name}: finished (results in {os.path.join(args.out, c.name)}), skipped")
+    durations: list[float] = []
+    running: list[tuple[Cell, subprocess.Popen, float]] = []
+    failures = 0
+    cores = os.cpu_count() or 1
+    queue = list(todo)
+    slot = 0
+
+    def eta(remaining: int) -> str:
+        if not durations:
+            return "ETA unknown until a cell finishes"
+        per = sum(durations) / len(durations)
+        return f"ETA {per * remaining / max(args.jobs, 1) / 60:.0f} min for {remaining} cell(s)"
+
+    while queue or running:
+        while queue and len(running) < args.jobs:
+            cell = queue.pop(0)
+            run_dir = os.path.join(args.runs_dir, cell.name)
+            argv = cell.train_argv(args.preset, args.iterations, run_dir, args.regret_states, extra)
+            if os.path.exists(os.path.join(run_dir, "config.json")):
+                argv.append("--resume")
+            if args.jobs > 1:
+                argv.append("--quiet")
+            cpus = None
+            if args.jobs > 1 and hasattr(os, "sched_setaffinity"):
+                per_job = max(1, cores // args.jobs)
+                first = (slot % args.jobs) * per_job
+                cpus = set(range(first, min(cores, first + per_job)))
+            slot += 1
+            print(f"[study] {cell.name}: {'resuming' if '--resume' in argv else 'starting'} "
+                  f"({len(todo) - len(queue)}/{len(todo)}; {eta(len(queue) + len(running) + 1)})",
+                  flush=True)
+            proc = subprocess.Popen(
+                _train_command(argv),
+                preexec_fn=(lambda c=cpus: os.sched_setaffinity(0, c)) if cpus else None)
+            running.append((cell, proc, time.perf_counter()))
+        time.sleep(1.0)
+        for item in list(running):
+            cell, proc, started = item
+            if proc.poll() is None:
+                continue
+            running.remove(item)
+            run_dir = os.path.join(args.runs_dir, cell.name)
+            if proc.returncode != 0:
+                failures += 1
+                print(f"[study] {cell.name}: FAILED (train.py exit {proc.returncode}); its run "
+                      f"folder {run_dir} is kept, rerun the study to resume it", flush=True)
+                continue
+            durations.append(time.perf_counter() - started)
+            copied = collect(run_dir, os.path.join(args.out, cell.name))
+            render(args.out, args.tasks, args.seeds)
+            print(f"[study] {cell.name}: finished in {durations[-1] / 60:.1f} min; copied "
+                  f"{', '.join(copied)}; rendered table1.md, figures, summary.json "
+                  f"({eta(len(queue) + len(running))})", flush=True)
+    return 1 if failures else 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from fitjax import envs
+    from fitjax.presets import PRESETS
+
+    p = argparse.ArgumentParser(prog="python -m fitjax.study", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="study", required=True)
+    t = sub.add_parser("table1", help="Table 1 and Figures 1-2 of the paper")
+    t.add_argument("--out", default="benchmarks/results/table1",
+                   help="compact results, table and figures (default: %(default)s)")
+    t.add_argument("--runs-dir", default=os.path.join("runs", "table1"),
+                   help="full run folders with checkpoints (default: %(default)s)")
+    t.add_argument("--tasks", nargs="+", default=["reacher", "pusher"], choices=envs.names())
+    t.add_argument("--learners", nargs="+", default=["linear", "mlp"], choices=["linear", "mlp"])
+    t.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    t.add_argument("--preset", default="cpu", choices=list(PRESETS))
+    t.add_argument("--iterations", type=int, default=100)
+    t.add_argument("--jobs", type=int, default=1,
+                   help="cells run in parallel, each pinned to cores/jobs cores (default: 1)")
+    t.add_argument("--regret-states", type=int, default=30,
+                   help="states per iteration the final supervisor relabels for the regret "
+                        "(default: %(default)s; 0: all)")
+    t.add_argument("--render-only", action="store_true",
+                   help="only render table1.md, the figures and summary.json from --out")
+    t.add_argument("extra", nargs=argparse.REMAINDER,
+                   help="after --: more train.py flags for every cell (e.g. -- --env-horizon 50)")
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    extra = [a for a in args.extra if a != "--"]
+    if args.iterations < 1 or args.jobs < 1 or args.regret_states < 0:
+        print("study: error: --iterations and --jobs must be >= 1, --regret-states >= 0",
+              file=sys.stderr)
+        return 2
+    args.regret_states = args.regret_states or None
+    if not args.render_only:
+        code = run_cells(make_cells(args.tasks, args.learners, args.seeds), args, extra)
+    else:
+        code = 0
+    result = render(args.out, args.tasks, args.seeds)
+    print(f"[study] {result['finished']} of {result['cells']} cell(s) in {args.out} finished; "
+          f"wrote table1.md, figure1.png, figure2.png, summary.json")
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

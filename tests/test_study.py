@@ -1,0 +1,141 @@
+"""The Table 1 study: cells, skipping finished ones, rendering from compact results."""
+
+import dataclasses
+import json
+import os
+
+import numpy as np
+import pytest
+
+from fitjax import runs, study
+from fitjax.config import make_config
+
+
+def test_cells_of_the_full_study():
+    cells = study.make_cells(["reacher", "pusher"], ["linear", "mlp"], [0, 1, 2])
+    names = [c.name for c in cells]
+    assert len(cells) == 18 and len(set(names)) == 18
+    assert names[:3] == ["reacher-fit-linear-s0", "reacher-fit-mlp-s0", "reacher-pets-s0"]
+    argv = cells[0].train_argv("cpu", 100, "runs/x", 30)
+    assert argv[argv.index("--learner") + 1] == "linear" and "--regret" in argv
+    assert "--regret" not in cells[2].train_argv("cpu", 100, "runs/x", 30)
+
+
+def _fake_cell(root, task, algo, learner, seed, finals, iterations=4, preset="cpu", algorithm="2"):
+    """A cell folder as the study writes it, from synthetic metrics."""
+    cfg = make_config(env=task, preset=preset, algo=algo, learner=learner or "linear",
+                      iterations=iterations)
+    cell = study.Cell(task, algo, learner if algo == "fit" else None, seed)
+    folder = os.path.join(root, cell.name)
+    os.makedirs(folder)
+    rows = []
+    for i in range(1, iterations + 1):
+        row = {"iteration": i, "collection_return": -100.0 + i, "seconds": 2.0}
+        for who, value in finals.items():
+            row[f"{who}_return"] = value - (iterations - i)
+            row[f"{who}_return_std"] = 1.0
+            row[f"{who}_final_distance"] = 0.2
+            row[f"{who}_success_rate"] = 0.0
+            row[f"{who}_episode_returns"] = [value] * 3
+        rows.append(row)
+    runs.append_metrics(folder, rows)
+    with open(os.path.join(folder, "config.json"), "w") as f:
+        json.dump({"config": dataclasses.asdict(cfg), "seed": seed}, f)
+    with open(os.path.join(folder, "versions.json"), "w") as f:
+        json.dump({"fitjax-commit": "abcdef123456", "fitjax-algorithm": algorithm}, f)
+    with open(os.path.join(folder, "summary.json"), "w") as f:
+        json.dump(runs.run_summary(cfg, seed, rows, "abcdef123456"), f)
+    if algo == "fit":
+        n = list(range(1, iterations + 1))
+        with open(os.path.join(folder, "regret.json"), "w") as f:
+            json.dump({"n": n, "regret": [float(np.sqrt(k)) for k in n], "growth_exponent": 0.5,
+                       "iterations": iterations}, f)
+    return cell
+
+
+def test_render_table_figures_and_summary(tmp_path):
+    out = str(tmp_path / "table1")
+    os.makedirs(out)
+    with open(os.path.join(out, study.BASELINES_FILE), "w") as f:  # no MJX rollouts in this test
+        json.dump({"reacher": -150.0, "pusher": -120.0}, f)
+    for seed, (learner_ret, pets_ret) in enumerate([(-40.0, -50.0), (-44.0, -46.0)]):
+        _fake_cell(out, "reacher", "fit", "linear", seed, {"learner": learner_ret, "supervisor": -60.0})
+        _fake_cell(out, "reacher", "pets", None, seed, {"pets": pets_ret})
+    _fake_cell(out, "pusher", "fit", "linear", 0, {"learner": -90.0, "supervisor": -95.0})
+    _fake_cell(out, "pusher", "pets", None, 0, {"pets": -60.0})
+    result = study.render(out, ["reacher", "pusher"], [0, 1])
+    assert result["cells"] == result["finished"] == 6
+    table = open(os.path.join(out, "table1.md")).read()
+    # Reacher linear: learner -42 ± 2 over 2 seeds, PETS -48 ± 2: within 16% holds
+    row = next(line for line in table.splitlines() if line.startswith("| reacher | linear"))
+    assert "-42.0 ± 2.0 (2)" in row and "-48.0 ± 2.0 (2)" in row and "-60.0 ± 0.0 (2)" in row
+    assert "| holds (holds)" in row and "0.88 (0.79)" in row
+    pusher = next(line for line in table.splitlines() if line.startswith("| pusher | linear"))
+    assert "does not hold" in pusher  # -90 vs -60 is 50% worse
+    assert table.count("## Preset") == 1
+    summary = json.load(open(os.path.join(out, "summary.json")))
+    assert len(summary) == 6 and {c["cell"] for c in summary} >= {"reacher-pets-s1"}
+    first = next(c for c in summary if c["cell"] == "reacher-fit-linear-s0")
+    assert first["final"]["learner"]["return_mean"] == -40.0 and first["commit"] == "abcdef123456"
+    assert first["regret_final"] == pytest.approx(2.0)
+    for name in ("figure1.png", "figure2.png"):
+        assert os.path.getsize(os.path.join(out, name)) > 10_000
+
+
+def test_versions_are_never_mixed_in_one_row(tmp_path):
+    out = str(tmp_path / "t")
+    os.makedirs(out)
+    with open(os.path.join(out, study.BASELINES_FILE), "w") as f:
+        json.dump({"reacher": -150.0, "pusher": -120.0}, f)
+    _fake_cell(out, "reacher", "fit", "linear", 0, {"learner": -40.0, "supervisor": -50.0})
+    _fake_cell(out, "reacher", "pets", None, 0, {"pets": -50.0})
+    _fake_cell(out, "reacher", "fit", "linear", 1, {"learner": -30.0, "supervisor": -50.0},
+               algorithm="3")
+    study.render(out, ["reacher"], [0, 1])
+    table = open(os.path.join(out, "table1.md")).read()
+    assert table.count("## Preset") == 2  # algorithm versions 2 and 3
+    rows = [line for line in table.splitlines() if line.startswith("| reacher | linear")]
+    assert len(rows) == 2 and any("-30.0 ± 0.0 (1)" in r for r in rows)
+    assert rows[0].split("|")[3] != rows[1].split("|")[3]  # different config ids
+
+
+def test_finished_cells_are_skipped_and_only_compact_files_copied(tmp_path):
+    out, run_dir = str(tmp_path / "out"), tmp_path / "run"
+    cell = study.Cell("reacher", "pets", None, 0)
+    assert not study.is_finished(out, cell, 4)
+    os.makedirs(run_dir / "checkpoints" / "4")
+    for name in ("metrics.jsonl", "config.json", "summary.json", "returns.png"):
+        (run_dir / name).write_text("{}")
+    copied = study.collect(str(run_dir), os.path.join(out, cell.name))
+    assert sorted(copied) == ["config.json", "metrics.jsonl", "summary.json"]
+    assert not os.path.exists(os.path.join(out, cell.name, "checkpoints"))
+    with open(os.path.join(out, cell.name, "summary.json"), "w") as f:
+        json.dump({"finished": True, "iterations": 4}, f)
+    assert study.is_finished(out, cell, 4) and not study.is_finished(out, cell, 100)
+    fit = study.Cell("reacher", "fit", "linear", 0)
+    os.makedirs(os.path.join(out, fit.name))
+    with open(os.path.join(out, fit.name, "summary.json"), "w") as f:
+        json.dump({"finished": True, "iterations": 4}, f)
+    assert not study.is_finished(out, fit, 4)  # a FIT cell also needs its regret
+
+
+def test_bad_study_flags(capsys):
+    assert study.main(["table1", "--iterations", "0", "--render-only"]) == 2
+    assert "--iterations" in capsys.readouterr().err
+
+
+@pytest.mark.slow  # two tiny cells end to end: ~3 min on 2 cores
+def test_study_runs_resumes_and_skips(tmp_path, capsys):
+    out, runs_dir = str(tmp_path / "out"), str(tmp_path / "runs")
+    argv = ["table1", "--out", out, "--runs-dir", runs_dir, "--tasks", "cartpole", "--learners",
+            "linear", "--seeds", "0", "--preset", "smoke", "--iterations", "2", "--regret-states",
+            "4", "--", "--env-horizon", "12"]
+    assert study.main(argv) == 0
+    text = capsys.readouterr().out
+    assert "cartpole-fit-linear-s0: starting" in text and "cartpole-pets-s0: finished" in text
+    for cell in ("cartpole-fit-linear-s0", "cartpole-pets-s0"):
+        assert os.path.exists(os.path.join(out, cell, "summary.json"))
+    assert os.path.exists(os.path.join(out, "cartpole-fit-linear-s0", "regret.json"))
+    assert not os.path.exists(os.path.join(out, "cartpole-pets-s0", "checkpoints"))
+    assert study.main(argv) == 0
+    assert "cartpole-pets-s0: finished (results in" in capsys.readouterr().out  # skipped

@@ -323,10 +323,15 @@ def _assert_same_metrics(rows_a, rows_b):
                                            rtol=1e-5, atol=1e-5, err_msg=where)
 
 
-ALGOS = [("fit", "linear"), ("fit", "mlp"), ("pets", "linear")]
+# Each case trains three small runs (~5 min on 2 cores): the fast selection keeps fit-linear;
+# the MLP's and PETS's capacity-independent draws are also unit-tested in test_learners,
+# test_dynamics and test_fit (grown states).
+ALGOS = [pytest.param("fit", "linear", id="fit-linear"),
+         pytest.param("fit", "mlp", id="fit-mlp", marks=pytest.mark.slow),
+         pytest.param("pets", "linear", id="pets", marks=pytest.mark.slow)]
 
 
-@pytest.mark.parametrize("algo, learner", ALGOS, ids=["fit-linear", "fit-mlp", "pets"])
+@pytest.mark.parametrize("algo, learner", ALGOS)
 def test_runs_of_different_lengths_agree_on_their_common_iterations(tmp_path_factory, algo,
                                                                      learner):
     r = _extend_runs(tmp_path_factory, algo, learner)
@@ -335,7 +340,7 @@ def test_runs_of_different_lengths_agree_on_their_common_iterations(tmp_path_fac
     _assert_same_metrics(short, long[:4])
 
 
-@pytest.mark.parametrize("algo, learner", ALGOS, ids=["fit-linear", "fit-mlp", "pets"])
+@pytest.mark.parametrize("algo, learner", ALGOS)
 def test_extending_a_finished_run_equals_a_longer_run(tmp_path_factory, capsys, algo, learner):
     r = _extend_runs(tmp_path_factory, algo, learner)
     _assert_same_metrics(runs.read_metrics(r["extended"]), runs.read_metrics(r["long"]))

@@ -31,6 +31,16 @@ def robust_lower_limit(values, spread: float = 6.0) -> float | None:
     return float(floor) if v.min() < floor else None
 
 
+def _extended_from(run_dir: str) -> list[int]:
+    import json
+
+    try:
+        with open(os.path.join(run_dir, "config.json")) as f:
+            return [int(n) for n in json.load(f).get("extended_from", [])]
+    except (OSError, ValueError):
+        return []
+
+
 def plot_returns(run_dirs: list[str], out_path: str, title: str | None = None) -> str:
     """Plot every return curve found in the runs' metrics; returns the PNG path. Points far
     below the bulk are left off-axis and counted in the axis label."""
@@ -54,6 +64,11 @@ def plot_returns(run_dirs: list[str], out_path: str, title: str | None = None) -
                         lw=1.0 if alpha < 1 else 1.5,
                         label=f"{label} ({name})" if len(run_dirs) > 1 else label)
                 drawn += 1
+    for run in run_dirs:  # where a run was extended (docs/extending-runs.md)
+        for at in _extended_from(run):
+            ax.axvline(at + 0.5, color="gray", ls=":", lw=1)
+            ax.text(at + 0.5, 1.0, f" extended from {at}", transform=ax.get_xaxis_transform(),
+                    fontsize=7, color="gray", va="top")
     if not drawn:
         plt.close(fig)
         raise ValueError(f"no return curves in {run_dirs}")

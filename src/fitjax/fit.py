@@ -117,6 +117,8 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
                         label_key=label_key, eval_key=eval_key)
 
     def step(state: FitState) -> tuple[FitState, dict]:
+        # two slots once held the label keys (now per row, from label_key): kept so that the
+        # other keys of a seed stay where they were
         key, roll_key, _, _, fit_key, train_key, eval_key = jax.random.split(state.key, 7)
         model = sup.ensemble.dynamics_model(state.ensemble)  # psi_i
         i = state.iteration

@@ -349,25 +349,24 @@ def render_figures(cells: list[dict], out_dir: str, baselines: dict) -> list[str
     if len(versions) > 1:  # figures show the version with most cells (the table shows all)
         main_version = max(versions, key=lambda v: sum(c["version"] == v for c in finished))
         finished = [c for c in finished if c["version"] == main_version]
-    paths = []
+    def save(fig, title, name):
+        fig.suptitle(title)
+        fig.tight_layout()
+        fig.savefig(os.path.join(out_dir, name), dpi=110)
+        plt.close(fig)
+        return os.path.join(out_dir, name)
+
     fig, axes = plt.subplots(2, 2, figsize=(12, 8.5))
     for ax, task in zip(axes[0], ("reacher", "pusher")):
         _draw_regret(ax, finished, task)
     for ax, task in zip(axes[1], ("reacher", "pusher")):
         _draw_curves(ax, finished, task, "linear", baselines.get(task))
-    fig.suptitle("Figure 1: FIT with a linear learner (a, b: regret; c, d: returns)")
-    fig.tight_layout()
-    paths.append(os.path.join(out_dir, "figure1.png"))
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    paths = [save(fig, "Figure 1: FIT with a linear learner (a, b: regret; c, d: returns)",
+                  "figure1.png")]
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.3))
     for ax, task in zip(axes, ("reacher", "pusher")):
         _draw_curves(ax, finished, task, "mlp", baselines.get(task))
-    fig.suptitle("Figure 2: FIT with a neural-network learner")
-    fig.tight_layout()
-    paths.append(os.path.join(out_dir, "figure2.png"))
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    paths.append(save(fig, "Figure 2: FIT with a neural-network learner", "figure2.png"))
     return paths
 
 

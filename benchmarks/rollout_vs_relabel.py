@@ -86,14 +86,24 @@ def child_learner(a):
             "horizon": env.horizon, "peak_rss_mb": C.peak_rss_mb()}
 
 
+def previous_planner(planner):
+    """The planner before warm starts: labels from scratch with the controller's CEM, and PETS's
+    initial variance around MPC's shifted solution (the ``pets``/``paper`` presets are this)."""
+    return dataclasses.replace(planner, warm_start_variance=1.0, label_start="scratch",
+                               label_cem=None)
+
+
+VARIANTS = ("preset", "previous")
+
+
 def _run_config(a, env):
     preset = get_preset(a["preset"], a["task"])
     ensemble = dataclasses.replace(preset.ensemble, precision=a["precision"])
+    planner = preset.planner if a.get("variant", "preset") == "preset" else previous_planner(preset.planner)
     overrides = (("horizon", a["horizon"]),) if a["horizon"] else ()
     return make_config(env=a["task"], preset=a["preset"], algo="fit", learner="linear",
-                       iterations=a["iterations"], ensemble=ensemble, eval_every=0,
-                       eval_supervisor_every=0,
-                       env_overrides=overrides)
+                       iterations=a["iterations"], ensemble=ensemble, planner=planner,
+                       eval_every=0, eval_supervisor_every=0, env_overrides=overrides)
 
 
 def child_case(a):
@@ -122,17 +132,28 @@ def child_case(a):
         lambda: c_mpc(model, k_mpc), reps, budget)
     out["mpc_return"] = float(traj.returns)
 
-    # 3. FIT relabelling of the learner episode's visited states, one batched call
-    states = jnp.asarray(np.load(a["data"])["obs"])
-    out["relabel_states"] = int(states.shape[0])
-    c_rel, out["relabel_compile_s"] = C.timed_compile(sup.planner.relabel, model, states, k_rel)
-    out["relabel_s"], out["relabel_n"], _ = _timing(lambda: c_rel(model, states, k_rel), reps, budget)
+    # 3. FIT's labelling of the learner episode's visited states, one batched call, started as
+    # the planner's label_start says (from scratch, or from the learner's actions)
+    data = np.load(a["data"])
+    states, actions = jnp.asarray(data["obs"])[None], jnp.asarray(data["action"])[None]
+    keys = jax.random.split(k_rel, states.shape[1])[None]
+    out["relabel_states"] = int(states.shape[1])
+    c_rel, out["relabel_compile_s"] = C.timed_compile(sup.planner.label_trajectories, model, states,
+                                                      actions, keys)
+    out["relabel_s"], out["relabel_n"], _ = _timing(lambda: c_rel(model, states, actions, keys),
+                                                    reps, budget)
+    states = states[0]
     init_mean = sup.planner.initial_mean
     c_plan, out["plan_compile_s"] = C.timed_compile(sup.planner.plan, model, states[0], k_plan,
                                                     init_mean)
     out["plan_s"], out["plan_n"], (_, info) = _timing(
         lambda: c_plan(model, states[0], k_plan, init_mean), max(reps, 5), budget)
     out["plan_cem_iterations"] = int(info.iterations)
+
+    # the model fit of an iteration (FIT and PETS alike)
+    c_train, _ = C.timed_compile(sup.ensemble.train, fit_state.ensemble, fit_state.transitions, k_plan)
+    out["model_train_s"], _, _ = _timing(
+        lambda: c_train(fit_state.ensemble, fit_state.transitions, k_plan), reps, budget)
 
     # 4. whole iterations
     c_fit, out["fit_step_compile_s"] = C.timed_compile(jax.jit(fit_step), fit_state)
@@ -258,7 +279,8 @@ def _chart(rows, path):
              ("relabel_s", "FIT relabel (batched)"), ("fit_step_s", "FIT iteration"),
              ("pets_step_s", "PETS iteration")]
     short = {"float32": "f32", "bfloat16": "bf16"}
-    labels = [f"{r['task']}\n{r['preset']}\n{short.get(r['precision'], r['precision'])}" for r in rows]
+    labels = [f"{r['task']}\n{r['preset']} {r.get('variant', '')}\n{short.get(r['precision'], r['precision'])}"
+              for r in rows]
     x = np.arange(len(rows))
     width = 0.8 / len(parts)
     fig, ax = plt.subplots(figsize=(max(6, 1.1 * len(rows) + 2), 4.5))
@@ -276,14 +298,15 @@ def _chart(rows, path):
 
 
 CASE_COLUMNS = [
-    "task", "preset", "precision", "horizon", "learner_rollout_s", "mpc_episode_s", "relabel_states",
+    "task", "preset", "variant", "precision", "horizon", "learner_rollout_s", "mpc_episode_s", "relabel_states",
     "relabel_s", "plan_s", "plan_cem_iterations", "relabel_per_state_s", "plan_per_state_s",
     "relabel_over_plan_per_state", "fit_step_s", "pets_step_s", "pets_over_learner_rollout",
     "pets_iter_over_fit_iter", "mpc_over_relabel", "learner_rollout_compile_s", "mpc_episode_compile_s",
     "relabel_compile_s", "plan_compile_s", "fit_step_compile_s", "pets_step_compile_s",
     "fit_init_compile_s", "learner_return", "mpc_return", "peak_rss_mb", "learner_rollout_n",
     "mpc_episode_n", "relabel_n", "plan_n", "fit_step_n", "pets_step_n", "reps", "budget_s",
-    "compile_cache", "case_wall_s",
+    "compile_cache", "case_wall_s", "model_train_s", "label_start", "warm_start_variance",
+    "label_cem_iterations", "label_cem_population", "cem_iterations", "cem_population",
 ]
 MACHINE_COLUMNS = ["machine", "backend", "jax", "jaxlib", "mujoco", "mujoco_mjx", "fitjax", "python",
                    "xla_flags", "load_avg_1m", "date"]
@@ -297,6 +320,9 @@ def main(argv=None):
     parser.add_argument("--tasks", default=",".join(envs.names()))
     parser.add_argument("--presets", default="smoke,cpu", help=f"comma list of {PRESETS}")
     parser.add_argument("--precisions", default=",".join(PRECISIONS))
+    parser.add_argument("--variants", default=",".join(VARIANTS),
+                        help="preset: the preset's planner; previous: the same without warm starts "
+                             "(labels from scratch with the controller's CEM, PETS's variance)")
     parser.add_argument("--horizon", type=int, default=0, help="env horizon override (0: task default)")
     parser.add_argument("--iterations", type=int, default=5,
                         help="RunConfig.iterations (sets buffer capacities of the FIT/PETS states)")
@@ -331,6 +357,8 @@ def main(argv=None):
     tasks = args.tasks.split(",")
     presets = args.presets.split(",")
     precisions = args.precisions.split(",")
+    variants = args.variants.split(",")
+    C.check_choices(variants, VARIANTS, "variant")
     for t in tasks + [args.scaling_task]:
         envs.env_class(t)
     C.check_choices(presets + [args.scaling_preset], PRESETS, "preset")
@@ -353,26 +381,39 @@ def main(argv=None):
             if task not in tasks:
                 continue
             for preset in presets:
-                for precision in precisions:
-                    print(f"[case] {task} {preset} {precision}", flush=True)
-                    r = _spawn({**base, "kind": "case", "task": task, "preset": preset,
-                                "precision": precision, "data": data_files[task]})
-                    r.update(task=task, preset=preset, precision=precision, horizon=learner["horizon"],
-                             learner_rollout_s=learner["learner_rollout_s"],
-                             learner_rollout_n=learner["learner_rollout_n"],
-                             learner_rollout_compile_s=learner["learner_rollout_compile_s"],
-                             learner_return=learner["learner_return"],
-                             reps=args.reps, budget_s=args.budget, compile_cache=bool(cache),
-                             case_wall_s=r["wall_s"])
-                    r["relabel_per_state_s"] = r["relabel_s"] / r["relabel_states"]
-                    r["plan_per_state_s"] = r["plan_s"]
-                    r["relabel_over_plan_per_state"] = _ratio(r["relabel_per_state_s"], r["plan_s"])
-                    r["pets_over_learner_rollout"] = _ratio(r["mpc_episode_s"], r["learner_rollout_s"])
-                    r["pets_iter_over_fit_iter"] = _ratio(r["pets_step_s"], r["fit_step_s"])
-                    r["mpc_over_relabel"] = _ratio(r["mpc_episode_s"], r["relabel_s"])
-                    r.update({k: r["machine_info"][k] for k in MACHINE_COLUMNS})
-                    rows.append(r)
-                    print("  " + ", ".join(f"{k}={C.fmt(r[k])}" for k in CASE_COLUMNS[4:19]), flush=True)
+                planner = get_preset(preset, task).planner
+                for variant in variants:
+                    if variant == "previous" and previous_planner(planner) == planner:
+                        continue  # the preset has no warm starts: the same case twice
+                    pcfg = planner if variant == "preset" else previous_planner(planner)
+                    for precision in precisions:
+                        print(f"[case] {task} {preset} {variant} {precision}", flush=True)
+                        r = _spawn({**base, "kind": "case", "task": task, "preset": preset,
+                                    "variant": variant, "precision": precision,
+                                    "data": data_files[task]})
+                        r.update(task=task, preset=preset, variant=variant, precision=precision,
+                                 horizon=learner["horizon"],
+                                 learner_rollout_s=learner["learner_rollout_s"],
+                                 learner_rollout_n=learner["learner_rollout_n"],
+                                 learner_rollout_compile_s=learner["learner_rollout_compile_s"],
+                                 learner_return=learner["learner_return"],
+                                 reps=args.reps, budget_s=args.budget, compile_cache=bool(cache),
+                                 case_wall_s=r["wall_s"], label_start=pcfg.label_start,
+                                 warm_start_variance=pcfg.warm_start_variance,
+                                 label_cem_iterations=pcfg.labels.iterations,
+                                 label_cem_population=pcfg.labels.population,
+                                 cem_iterations=pcfg.cem.iterations,
+                                 cem_population=pcfg.cem.population)
+                        r["relabel_per_state_s"] = r["relabel_s"] / r["relabel_states"]
+                        r["plan_per_state_s"] = r["plan_s"]
+                        r["relabel_over_plan_per_state"] = _ratio(r["relabel_per_state_s"], r["plan_s"])
+                        r["pets_over_learner_rollout"] = _ratio(r["mpc_episode_s"], r["learner_rollout_s"])
+                        r["pets_iter_over_fit_iter"] = _ratio(r["pets_step_s"], r["fit_step_s"])
+                        r["mpc_over_relabel"] = _ratio(r["mpc_episode_s"], r["relabel_s"])
+                        r.update({k: r["machine_info"][k] for k in MACHINE_COLUMNS})
+                        rows.append(r)
+                        print("  " + ", ".join(f"{k}={C.fmt(r[k])}" for k in CASE_COLUMNS[5:20]),
+                              flush=True)
 
         scaling_spec = {**base, "task": args.scaling_task, "preset": args.scaling_preset,
                         "data": data_files.get(args.scaling_task)}
@@ -421,7 +462,8 @@ def main(argv=None):
         "",
     ]
     lines += C.md_table(rows, [
-        ("task", "task"), ("preset", "preset"), ("precision", "precision"), ("horizon", "H"),
+        ("task", "task"), ("preset", "preset"), ("variant", "planner"), ("precision", "precision"),
+        ("horizon", "H"),
         ("learner_rollout_s", "learner rollout"), ("mpc_episode_s", "PETS rollout"),
         ("relabel_s", "FIT relabel (H states)"), ("fit_step_s", "FIT iteration"),
         ("pets_step_s", "PETS iteration"), ("pets_over_learner_rollout", "PETS / learner rollout"),
@@ -429,8 +471,10 @@ def main(argv=None):
     ])
     lines += ["", "## Per state and memory", ""]
     lines += C.md_table(rows, [
-        ("task", "task"), ("preset", "preset"), ("precision", "precision"),
-        ("relabel_per_state_s", "relabel s/state"), ("plan_per_state_s", "single plan s/state"),
+        ("task", "task"), ("preset", "preset"), ("variant", "planner"), ("precision", "precision"),
+        ("label_start", "labels from"), ("warm_start_variance", "warm variance x"),
+        ("label_cem_iterations", "label CEM it"), ("label_cem_population", "label population"),
+        ("relabel_per_state_s", "relabel s/state"), ("model_train_s", "model fit s"), ("plan_per_state_s", "single plan s/state"),
         ("relabel_over_plan_per_state", "relabel / plan per state"), ("plan_cem_iterations", "CEM its run"),
         ("mpc_return", "MPC return"), ("learner_return", "learner return"), ("peak_rss_mb", "peak RSS MiB"),
     ])

@@ -7,6 +7,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -82,3 +83,35 @@ def test_planner_quick(tmp_path):  # ~40 s on 2 shared cores
     md = (tmp_path / "planner.md").read_text()
     for heading in ("## Seconds per plan", "## bfloat16 vs float32", "## XLA flags"):
         assert heading in md
+
+
+def test_wallclock_time_to_target_from_run_folders(tmp_path):
+    sys.path.insert(0, BENCH)
+    try:
+        import wallclock
+    finally:
+        sys.path.remove(BENCH)
+    from fitjax import runs
+
+    def run(name, key, returns, seconds, every=1):
+        d = tmp_path / name
+        d.mkdir()
+        runs.append_metrics(str(d), [
+            {"iteration": i + 1, "seconds": s, key: (r if (i + 1) % every == 0 else None)}
+            for i, (r, s) in enumerate(zip(returns, seconds))])
+        return str(d)
+
+    fit = [run("fit0", "learner_return", [-90, -60, -50, -45], [1, 1, 1, 1]),
+           run("fit1", "learner_return", [-80, -50, -40, -45], [1, 1, 1, 1])]
+    pets = [run("pets", "pets_return", [-70, -60, -50, -48], [5, 5, 5, 5], every=2)]
+    result = wallclock.compare(fit, pets)
+    assert result["fit"]["iterations"] == [1, 2, 3, 4]
+    np.testing.assert_allclose(result["fit"]["return"], [-85, -55, -45, -45])
+    assert result["pets"]["iterations"] == [2, 4]
+    assert result["target_return"] == -45.0  # FIT's final beats PETS's -48
+    assert result["fit_seconds_to_target"] == 3.0
+    assert result["pets_seconds_to_target"] is None  # PETS never reaches it
+    assert result["fit_over_pets_time_to_target"] is None
+    assert wallclock.main(["--fit", *fit, "--pets", *pets, "--out", str(tmp_path / "out")]) == 0
+    assert (tmp_path / "out" / "wallclock.png").exists()
+    assert wallclock.main(["--fit", str(tmp_path / "missing"), "--pets", *pets]) == 2

@@ -26,6 +26,10 @@ def _run(argv, capsys=None):
         (["--particles", "3", "--preset", "smoke"], "multiple of num_members"),
         (["--beta", "1.5"], "beta"),
         (["--random-rollouts", "0"], "random_rollouts must be >= 1"),
+        (["--warm-start-variance", "0"], "warm_start_variance must be in (0, 1]"),
+        (["--label-start", "future"], "invalid choice"),
+        (["--label-iterations", "0"], "CEM iterations must be >= 1"),
+        (["--label-population", "0"], "population must be >= 1"),
     ],
 )
 def test_bad_flags_give_clear_errors(tmp_path, capsys, argv, message):
@@ -35,6 +39,21 @@ def test_bad_flags_give_clear_errors(tmp_path, capsys, argv, message):
     err = capsys.readouterr().err
     assert message in err
     assert "Traceback" not in err
+
+
+def test_label_flags_set_the_planner():
+    args = cli.build_parser().parse_args(
+        ["--preset", "smoke", "--label-start", "learner", "--warm-start-variance", "0.0625",
+         "--label-iterations", "1", "--label-population", "20"])
+    planner = cli.config_from_args(args).planner
+    assert planner.label_start == "learner" and planner.warm_start_variance == 0.0625
+    assert (planner.labels.iterations, planner.labels.population, planner.labels.elites) == (1, 20, 2)
+    assert planner.cem.iterations == 2 and planner.cem.population == 32  # the controller's: unchanged
+    # the config round-trips through config.json
+    from fitjax.config import config_from_dict
+    import dataclasses
+    assert config_from_dict(json.loads(cli.config_from_args(args).to_json())).planner == planner
+    assert dataclasses.replace(planner, label_cem=None).labels == planner.cem
 
 
 class _nullcontext:

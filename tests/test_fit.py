@@ -97,6 +97,29 @@ def test_regret_of_a_fit_run(short_env, fit_run):
         compute_regret(fit_run["cfg"], short_env, fit_run["s0"], jax.random.PRNGKey(0))
 
 
+@pytest.mark.parametrize("start, take", [("learner", 5), ("sequential", None)])
+def test_warm_started_labels_and_their_regret(short_env, fit_run, start, take):
+    # Labels planned from the learner's actions (or MPC's shifted plan along the trajectory):
+    # the final supervisor relabels each state with the same start and keys, so f_N == 0.
+    from fitjax.fit_regret import compute_regret
+
+    planner = dataclasses.replace(fit_run["cfg"].planner, label_start=start, warm_start_variance=0.25,
+                                  label_cem=dataclasses.replace(fit_run["cfg"].planner.cem, iterations=1))
+    cfg = dataclasses.replace(fit_run["cfg"], planner=planner, iterations=2)
+    init, step = make_fit(cfg, short_env)
+    state = jax.jit(init)(jax.random.PRNGKey(0))
+    step = jax.jit(step)
+    for _ in range(2):
+        state, metrics = step(state)
+    assert not bool(metrics["nonfinite"])
+    r = compute_regret(cfg, short_env, state, jax.random.PRNGKey(0), states_per_iteration=take)
+    assert r["supervisor_convergence"][-1] == 0.0
+    assert r["supervisor_convergence"][0] > 0.0
+    # the start matters: from scratch the same supervisor gives other labels
+    scratch = fit_run["state"].dagger.data["label"][:HORIZON]
+    assert not np.allclose(state.dagger.data["label"][:HORIZON], scratch)
+
+
 def test_evaluation_protocol(short_env):
     """theta_{i+1} every eval_every iterations and psi_{i+1} every eval_supervisor_every (and
     both after the last), on episodes fixed per run: the same for FIT and PETS of one seed."""

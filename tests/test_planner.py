@@ -273,3 +273,95 @@ def test_mpc_with_perfect_model_solves_reacher():
     # In 60 steps the 0.01 ||a||^2 torque penalty of reaching 1 m eats most of the gain, so the
     # return is compared on its distance term, which MPC must cut by more than half.
     assert sq_dist(traj) < 0.5 * sq_dist(zero)
+
+
+WARM = dataclasses.replace(TINY, warm_start_variance=0.25,
+                           label_cem=CEMConfig(population=16, elites=4, iterations=2))
+
+
+def _cem_by_hand(planner, model, obs, key, start, var_factor, cem):
+    """CEM started at ``start`` with ``var_factor`` x PETS's variance, straight from ``cem``."""
+    from fitjax.cem import cem_minimize
+
+    env = PointMass()
+    var = jnp.square(env.action_high - env.action_low) / 16 * var_factor
+    cost = lambda samples, k: planner.score(model, obs, samples, k)  # noqa: E731
+    return cem_minimize(cost, start, jnp.tile(var, (TINY.horizon, 1)), env.action_low,
+                        env.action_high, key, cem)[0]
+
+
+def test_learner_warm_starts_are_the_next_actions_padded_with_the_fill():
+    from fitjax.planner import learner_warm_starts
+
+    actions = jnp.arange(8.0).reshape(4, 2)
+    starts = learner_warm_starts(actions, 3, jnp.asarray([-1.0, -2.0]))
+    assert starts.shape == (4, 3, 2)
+    np.testing.assert_array_equal(starts[0], actions[:3])
+    np.testing.assert_array_equal(starts[2], [[4, 5], [6, 7], [-1, -2]])
+    np.testing.assert_array_equal(starts[3], [[6, 7], [-1, -2], [-1, -2]])
+
+
+def test_warm_started_labels_equal_cem_started_there():
+    env = PointMass()
+    planner = make_planner(env, WARM)
+    model = linear_model()
+    states = jax.random.uniform(jax.random.PRNGKey(0), (5, 2), minval=-1, maxval=1)
+    keys = jax.random.split(jax.random.PRNGKey(1), 5)
+    starts = jax.random.uniform(jax.random.PRNGKey(2), (5, TINY.horizon, 2), minval=-0.5, maxval=0.5)
+    got = planner.relabel_keyed(model, states, keys, starts)
+    for i in range(5):
+        want = _cem_by_hand(planner, model, states[i], keys[i], starts[i], 0.25, WARM.labels)
+        np.testing.assert_allclose(got[i], want[0], rtol=1e-5, atol=1e-6)
+    # from scratch: the midpoint with PETS's variance, and the label CEM
+    cold = planner.relabel_keyed(model, states, keys)
+    want = _cem_by_hand(planner, model, states[0], keys[0], planner.initial_mean, 1.0, WARM.labels)
+    np.testing.assert_allclose(cold[0], want[0], rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="init_means has shape"):
+        planner.relabel_keyed(model, states, keys, starts[:, :2])
+
+
+def test_learner_label_start_plans_from_the_learners_next_actions():
+    env = PointMass()
+    planner = make_planner(env, dataclasses.replace(WARM, label_start="learner"))
+    model = linear_model()
+    obs = jax.random.uniform(jax.random.PRNGKey(3), (2, 6, 2), minval=-1, maxval=1)
+    actions = jax.random.uniform(jax.random.PRNGKey(4), (2, 6, 2), minval=-1, maxval=1)
+    keys = jax.random.split(jax.random.PRNGKey(5), 12).reshape(2, 6, -1)
+    got = planner.label_trajectories(model, obs, actions, keys)
+    assert got.shape == (2, 6, 2)
+    r, t = 1, 4  # the start of (1, 4): actions 4, 5 of trajectory 1, then the midpoint (0)
+    start = jnp.concatenate([actions[r, t:], jnp.zeros((TINY.horizon - 2, 2))])
+    want = _cem_by_hand(planner, model, obs[r, t], keys[r, t], start, 0.25, WARM.labels)
+    np.testing.assert_allclose(got[r, t], want[0], rtol=1e-5, atol=1e-6)
+
+
+def test_sequential_labels_are_what_mpc_planned_along_its_own_episode():
+    # MPC: the first step from scratch with PETS's variance, later steps from the shifted
+    # previous solution with the warm-start variance; sequential labels of MPC's own states
+    # with MPC's keys reproduce its actions exactly.
+    env = PointMass(horizon=6)
+    cfg = dataclasses.replace(WARM, label_cem=None, label_start="sequential")
+    planner = make_planner(env, cfg)
+    model = linear_model()
+    key, reset_key = jax.random.PRNGKey(6), jax.random.PRNGKey(7)
+    episode = planner.mpc_episode(model, key, reset_key)
+    step_keys = jax.random.split(key, env.horizon)
+    labels = planner.label_trajectories(model, episode.obs[None], None, step_keys[None])
+    np.testing.assert_allclose(labels[0], episode.actions, rtol=1e-5, atol=1e-6)
+    # ... and a hand-written MPC loop with cem_minimize
+    solution = planner.initial_mean
+    for t in range(env.horizon):
+        solution = _cem_by_hand(planner, model, episode.obs[t], step_keys[t], solution,
+                                1.0 if t == 0 else 0.25, cfg.cem)
+        np.testing.assert_allclose(episode.actions[t], solution[0], rtol=1e-5, atol=1e-6)
+        solution = jnp.concatenate([solution[1:], jnp.zeros((1, 2))])
+
+
+def test_warm_start_settings_are_validated():
+    with pytest.raises(ValueError, match="unknown label start"):
+        dataclasses.replace(TINY, label_start="future")
+    with pytest.raises(ValueError, match="warm_start_variance"):
+        dataclasses.replace(TINY, warm_start_variance=0.0)
+    with pytest.raises(ValueError, match="label_cem"):
+        dataclasses.replace(TINY, label_cem={"iterations": 1})
+    assert TINY.labels is TINY.cem and WARM.labels is WARM.label_cem

@@ -78,6 +78,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--particles", type=int, default=None,
                    help="TS-inf particle count (default: the preset's)")
     p.add_argument("--plan-horizon", type=int, default=None, help="planning horizon (default: the preset's)")
+    p.add_argument("--warm-start-variance", type=float, default=None,
+                   help="CEM's initial variance around a warm start (MPC's shifted previous "
+                        "plan, warm-started labels) as a fraction of PETS's (default: the preset's)")
+    p.add_argument("--label-start", choices=["scratch", "learner", "sequential"], default=None,
+                   help="FIT: where each label's plan starts: the midpoint (PETS), the learner's "
+                        "own next actions, or MPC's shifted plan along the trajectory "
+                        "(default: the preset's)")
+    p.add_argument("--label-iterations", type=int, default=None,
+                   help="FIT: CEM iterations of the labels (default: the preset's)")
+    p.add_argument("--label-population", type=int, default=None,
+                   help="FIT: CEM population of the labels, elites a tenth (default: the preset's)")
     p.add_argument("--learner-epochs", type=int, default=None,
                    help=f"MLP learner epochs per refit (default: {LearnerConfig.epochs})")
     p.add_argument("--env-horizon", type=int, default=None, help="episode length (default: the env's)")
@@ -128,11 +139,27 @@ def config_from_args(args):
     if args.particles:
         planner = dataclasses.replace(planner, num_particles=args.particles)
     if args.population:
-        cem = planner.cem
-        planner = dataclasses.replace(
-            planner, cem=dataclasses.replace(cem, population=args.population,
-                                             elites=max(1, min(cem.elites, args.population // 10 or 1))))
+        planner = dataclasses.replace(planner, cem=_with_population(planner.cem, args.population))
+    if args.warm_start_variance is not None:
+        planner = dataclasses.replace(planner, warm_start_variance=args.warm_start_variance)
+    if args.label_start:
+        planner = dataclasses.replace(planner, label_start=args.label_start)
+    if args.label_iterations is not None or args.label_population is not None:
+        labels = planner.labels
+        if args.label_iterations is not None:
+            labels = dataclasses.replace(labels, iterations=args.label_iterations)
+        if args.label_population is not None:
+            labels = _with_population(labels, args.label_population)
+        planner = dataclasses.replace(planner, label_cem=labels)
     return dataclasses.replace(cfg, planner=planner, ensemble=ensemble).validate()
+
+
+def _with_population(cem, population: int):
+    """``cem`` with ``population`` candidates and at most a tenth of them as elites."""
+    if population < 1:
+        raise ValueError(f"a CEM population must be >= 1, got {population}")
+    return dataclasses.replace(cem, population=population,
+                               elites=max(1, min(cem.elites, population // 10 or 1)))
 
 
 def make_algorithm(cfg):

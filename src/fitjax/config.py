@@ -104,6 +104,8 @@ def config_from_dict(d: dict) -> RunConfig:
     d = dict(d)
     planner = dict(d["planner"])
     planner["cem"] = CEMConfig(**planner["cem"])
+    if planner.get("label_cem") is not None:
+        planner["label_cem"] = CEMConfig(**planner["label_cem"])
     ens = {k: tuple(v) if isinstance(v, list) else v for k, v in d["ensemble"].items()}
     learner = {k: tuple(v) if isinstance(v, list) else v for k, v in d["learner"].items()}
     d.update(

@@ -38,8 +38,7 @@ from fitjax.dynamics import EnsembleState
 from fitjax.learners import LearnerState, make_learner
 from fitjax.rollout import batched_episodes
 from fitjax.stats import nonfinite
-from fitjax.supervisor import (Supervisor, add_transitions, make_supervisor, row_keys,
-                               supervisor_label_key)
+from fitjax.supervisor import Supervisor, add_transitions, make_supervisor, row_keys, supervisor_label_key
 
 
 @struct.dataclass
@@ -95,6 +94,12 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
             lambda: action,
         )
 
+    def label(model, learner_params, obs, keys):
+        """Labels ``[R, T, A]`` of trajectories ``obs[R, T, O]`` (the learner's clipped actions
+        there are the warm starts of ``label_start="learner"``)."""
+        actions = jax.vmap(jax.vmap(lambda o: learner.act(learner_params, o, None)))(obs)
+        return sup.planner.label_trajectories(model, obs, actions, keys)
+
     num_resets = max(config.eval_episodes if config.eval_every else 0,
                      config.eval_supervisor_episodes if config.eval_supervisor_every else 0)
 
@@ -131,16 +136,19 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
             lambda h, p: jax.lax.dynamic_update_index_in_dim(h, p, jnp.minimum(i, config.iterations - 1), 0),
             state.learner_history, state.learner.params,
         )
-        # 2. the supervisor labels every visited state in one batched call
+        # 2. the supervisor labels every visited state in one batched call (each plan started
+        # as config.planner.label_start says: from scratch, or from theta_i's own actions)
         states = _flat(traj.obs)
         rows = i * per_iteration + jnp.arange(per_iteration)
-        labels = sup.planner.relabel_keyed(model, states, row_keys(state.label_key, rows))
+        labels = _flat(label(model, state.learner.params, traj.obs,
+                             row_keys(state.label_key, rows).reshape(rollouts, horizon, -1)))
         dagger = buffer_add(state.dagger, {"obs": states, "label": labels, "first_label": labels})
         if config.refresh_labels:
-            all_rows = jnp.arange(dagger_capacity)
-            refreshed = sup.planner.relabel_keyed(model, dagger.data["obs"],
-                                                  row_keys(state.label_key, all_rows))
-            dagger = buffer_set(dagger, "label", refreshed)
+            episodes = dagger_capacity // horizon
+            keys = row_keys(state.label_key, jnp.arange(dagger_capacity)).reshape(episodes, horizon, -1)
+            refreshed = label(model, state.learner.params,
+                              dagger.data["obs"].reshape(episodes, horizon, -1), keys)
+            dagger = buffer_set(dagger, "label", _flat(refreshed))
         # 3. refit the learner on the aggregate
         learner_state, learner_metrics = learner.fit(state.learner, dagger, fit_key)
         # 4. retrain the supervisor on all learner transitions so far (psi_{i+1})

@@ -37,13 +37,34 @@ import numpy as np
 
 from fitjax import regret
 from fitjax.learners import make_learner
+from fitjax.planner import learner_warm_starts
 from fitjax.supervisor import make_supervisor, row_keys
 
 
-def _label_iterations(planner, model, states, keys):
-    """ψ's labels of ``states [N, T, O]``, state (n, t) planned with ``keys[n, t]``, one
-    iteration's states per call as during training."""
-    return jax.lax.map(lambda sk: planner.relabel_keyed(model, sk[0], sk[1]), (states, keys))
+def _labels_at(planner, learner, model, obs, history, keys, cols, rollouts):
+    """ψ's labels ``[n, len(cols)]`` of columns ``cols`` of every iteration's states
+    ``obs[n, per_it, O]``, state (i, c) planned with ``keys[i, c]`` and started as during
+    training (``label_start="learner"``: from θ_i's own actions along its trajectories), one
+    iteration per call. Sequential labels plan every state of the trajectories."""
+    start = planner.config.label_start
+    per_it, obs_size = obs.shape[1:]
+
+    def one(inputs):
+        it_obs, params, it_keys = inputs
+        if start == "sequential":
+            traj = lambda x: x.reshape(rollouts, per_it // rollouts, -1)  # noqa: E731
+            labels = planner.label_trajectories(model, traj(it_obs), None, traj(it_keys))
+            return labels.reshape(per_it, -1)[cols]
+        starts = None
+        if start == "learner":
+            actions = jax.vmap(lambda o: learner.act(params, o, None))(it_obs)
+            starts = jax.vmap(lambda a: learner_warm_starts(a, planner.config.horizon,
+                                                            planner.initial_mean[0]))(
+                actions.reshape(rollouts, per_it // rollouts, -1))
+            starts = starts.reshape(per_it, *starts.shape[2:])[cols]
+        return planner.relabel_keyed(model, it_obs[cols], it_keys[cols], starts)
+
+    return jax.lax.map(one, (obs, history, keys))
 
 
 def _theorem1(states, mask, env, f, history, theta_star) -> dict:
@@ -89,7 +110,8 @@ def compute_regret(cfg, env, state, key, states_per_iteration: int | None = None
     cols = (jnp.sort(jax.random.permutation(sel_key, per_it)[:take]) if take < per_it
             else jnp.arange(per_it))
     rows = jnp.arange(n)[:, None] * per_it + cols[None, :]  # aggregate rows [n, take]
-    states = state.dagger.data["obs"][rows]
+    iteration_obs = state.dagger.data["obs"][:n * per_it].reshape(n, per_it, -1)
+    states = iteration_obs[:, cols]
     first_labels = state.dagger.data["first_label"][rows]
     mask = jnp.ones(states.shape[:2], jnp.float32)
     history = jax.tree.map(lambda h: h[:n], state.learner_history)
@@ -97,14 +119,15 @@ def compute_regret(cfg, env, state, key, states_per_iteration: int | None = None
     applied = lambda p, s: jnp.clip(learner.apply(p, s), low, high)  # noqa: E731
 
     final_model = sup.ensemble.dynamics_model(state.labeller)  # psi_N: it labelled S_N
-    keys = row_keys(state.label_key, rows.reshape(-1)).reshape(n, take, -1)
-    label = jax.jit(lambda m, x, k: _label_iterations(sup.planner, m, x, k))
+    keys = row_keys(state.label_key, jnp.arange(n * per_it)).reshape(n, per_it, -1)
+    rollouts = cfg.rollouts_per_iteration
+    label = jax.jit(lambda m, x, h, k, c: _labels_at(sup.planner, learner, m, x, h, k, c, rollouts))
     t0 = time.perf_counter()
-    final_labels = jax.block_until_ready(label(final_model, states, keys))
+    final_labels = jax.block_until_ready(label(final_model, iteration_obs, history, keys, cols))
     relabel_seconds = time.perf_counter() - t0
     k = min(noise_floor_states, take)
-    fresh = jax.random.split(floor_key, n * k).reshape(n, k, -1)
-    again = label(final_model, states[:, :k], fresh)
+    fresh = jax.random.split(floor_key, n * per_it).reshape(n, per_it, -1)
+    again = label(final_model, iteration_obs, history, fresh, cols[:k])
 
     losses = regret.per_iteration_losses(applied, history, states, final_labels, mask)
     score_all = jax.jit(jax.vmap(lambda p: regret.per_iteration_losses(

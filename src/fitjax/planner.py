@@ -32,6 +32,8 @@ from fitjax.cem import CEMConfig, CEMInfo, cem_minimize
 from fitjax.dynamics import draw_noise
 from fitjax.rollout import Trajectory
 
+LABEL_STARTS = ("scratch", "learner", "sequential")
+
 
 @dataclasses.dataclass(frozen=True)
 class PlannerConfig:
@@ -51,6 +53,20 @@ class PlannerConfig:
     # the noise is drawn once per CEM iteration instead of once per candidate (on CPU the
     # per-candidate draw was ~38% of a cpu-preset plan).
     shared_noise: bool = False
+    # CEM's initial variance around a warm start (MPC's shifted previous solution, a label
+    # started from the learner's actions), as a fraction of PETS's (ub - lb)^2 / 16. PETS: 1.
+    # A plan from scratch (the midpoint: an episode's first MPC step, "scratch" labels)
+    # always starts with PETS's variance.
+    warm_start_variance: float = 1.0
+    # Where each visited state's label plan starts (one of LABEL_STARTS):
+    #   "scratch":    the midpoint with PETS's variance, every state on its own (PETS's plan);
+    #   "learner":    the learner's own next ``horizon`` actions along its trajectory (padded
+    #                 with the midpoint past the episode's end), all states in parallel;
+    #   "sequential": along each trajectory, the previous state's solution shifted by one
+    #                 step, exactly what MPC would have planned there (sequential in time).
+    label_start: str = "scratch"
+    # CEM settings of the labels (None: ``cem``, the controller's).
+    label_cem: CEMConfig | None = None
 
     def __post_init__(self):
         for name in ("horizon", "num_particles", "relabel_chunk"):
@@ -58,17 +74,38 @@ class PlannerConfig:
                 raise ValueError(f"PlannerConfig.{name} must be >= 1, got {getattr(self, name)}")
         if not isinstance(self.cem, CEMConfig):
             raise ValueError(f"PlannerConfig.cem must be a CEMConfig, got {type(self.cem)}")
+        if self.label_cem is not None and not isinstance(self.label_cem, CEMConfig):
+            raise ValueError(f"PlannerConfig.label_cem must be a CEMConfig or None, got "
+                             f"{type(self.label_cem)}")
+        if self.label_start not in LABEL_STARTS:
+            raise ValueError(f"unknown label start {self.label_start!r}; choose from "
+                             f"{', '.join(LABEL_STARTS)}")
+        if not 0.0 < self.warm_start_variance <= 1.0:
+            raise ValueError(f"PlannerConfig.warm_start_variance must be in (0, 1], got "
+                             f"{self.warm_start_variance}")
+
+    @property
+    def labels(self) -> CEMConfig:
+        """The CEM settings the labels use."""
+        return self.cem if self.label_cem is None else self.label_cem
 
 
 class Planner(NamedTuple):
     """Jitted planner functions returned by :func:`make_planner`."""
 
-    # (model, obs[O], key, init_mean[H, A]) -> (action_sequence[H, A], CEMInfo)
+    # (model, obs[O], key, init_mean[H, A], warm=False) -> (action_sequence[H, A], CEMInfo);
+    # warm: start with the warm-start variance instead of PETS's
     plan: Callable[..., tuple[jax.Array, CEMInfo]]
-    # (model, states[N, O], key) -> first planned actions[N, A]
+    # (model, states[N, O], key) -> first planned actions[N, A] (from scratch)
     relabel: Callable[..., jax.Array]
-    # (model, states[N, O], keys[N, 2]) -> first planned actions[N, A], state i planned with keys[i]
+    # (model, states[N, O], keys[N, 2], init_means=None, chunk=None) -> first planned
+    # actions[N, A] with the label CEM, state i planned with keys[i] (from init_means[i] with
+    # the warm-start variance when given, else from scratch)
     relabel_keyed: Callable[..., jax.Array]
+    # (model, obs[R, T, O], actions[R, T, A], keys[R, T, 2]) -> labels[R, T, A] of R
+    # trajectories' states, started as ``config.label_start`` says (``actions``: the
+    # learner's own actions at those states, used by "learner")
+    label_trajectories: Callable[..., jax.Array]
     # (model, key, reset_key=None) -> Trajectory of one env.horizon-step MPC episode in the
     # real env (started at env.reset(reset_key) when given, else from a split of key)
     mpc_episode: Callable[..., Trajectory]
@@ -95,6 +132,14 @@ def _first_axis_chunks(x: jax.Array, num_chunks: int, chunk: int) -> jax.Array:
     return pad_to_multiple(x, chunk).reshape(num_chunks, chunk, *x.shape[1:])
 
 
+def learner_warm_starts(actions: jax.Array, horizon: int, fill: jax.Array) -> jax.Array:
+    """``[T, H, A]``: for each step t of a trajectory's ``actions[T, A]``, its next ``horizon``
+    actions ``actions[t:t + H]``, padded with ``fill[A]`` past the end."""
+    padded = jnp.concatenate([actions, jnp.broadcast_to(fill, (horizon, actions.shape[-1]))])
+    index = jnp.arange(actions.shape[0])[:, None] + jnp.arange(horizon)[None, :]
+    return padded[index]
+
+
 def make_planner(env, config: PlannerConfig = PlannerConfig()) -> Planner:
     """Build the TS-inf CEM planner for ``env`` (needs ``cost``, ``action_low/high``, ``reset``, ``step``)."""
     horizon, num_particles = config.horizon, config.num_particles
@@ -103,6 +148,7 @@ def make_planner(env, config: PlannerConfig = PlannerConfig()) -> Planner:
     midpoint = (low + high) / 2
     initial_mean = jnp.tile(midpoint, (horizon, 1))
     initial_var = jnp.tile(jnp.square(high - low) / 16, (horizon, 1))
+    warm_var = initial_var * config.warm_start_variance
     step_cost = jax.vmap(env.cost)
     constant_dims = tuple(getattr(env, "episode_constant_dims", ()))
 
@@ -154,25 +200,64 @@ def make_planner(env, config: PlannerConfig = PlannerConfig()) -> Planner:
         keys = jax.random.split(key, samples.shape[0])
         return jax.vmap(lambda seq, k: sequence_cost(model, obs, seq, horizon_noise(model, k)))(samples, keys)
 
-    def plan(model, obs, key, init_mean):
+    def plan(model, obs, key, init_mean, warm=False, cem=config.cem):
         costs = lambda samples, cost_key: score(model, obs, samples, cost_key)
-        return cem_minimize(costs, init_mean, initial_var, low, high, key, config.cem)
+        init_var = jnp.where(jnp.asarray(warm), warm_var, initial_var)
+        return cem_minimize(costs, init_mean, init_var, low, high, key, cem)
 
-    def relabel_keyed(model, states, keys, chunk=None):
+    def shift(solution):
+        """The next step's warm start: drop the executed action, append the midpoint."""
+        return jnp.concatenate([solution[1:], midpoint[None]], axis=0)
+
+    def relabel_keyed(model, states, keys, init_means=None, chunk=None):
         states = jnp.asarray(states, jnp.float32)
         n = states.shape[0]
         if keys.shape[0] != n:
             raise ValueError(f"relabel_keyed: {n} states but {keys.shape[0]} keys")
+        warm = init_means is not None
+        if warm and init_means.shape != (n, horizon, low.shape[0]):
+            raise ValueError(f"relabel_keyed: init_means has shape {init_means.shape}, "
+                             f"expected {(n, horizon, low.shape[0])}")
+        starts = jnp.asarray(init_means, jnp.float32) if warm else jnp.broadcast_to(
+            initial_mean, (n, *initial_mean.shape))
         chunk = max(1, min(config.relabel_chunk if chunk is None else chunk, n))
         num_chunks = -(-n // chunk)
 
-        def first_action(obs, k):
-            return plan(model, obs, k, initial_mean)[0][0]
+        def first_action(obs, k, start):
+            return plan(model, obs, k, start, warm, config.labels)[0][0]
 
-        chunked = (_first_axis_chunks(states, num_chunks, chunk),
-                   _first_axis_chunks(keys, num_chunks, chunk))
+        chunked = tuple(_first_axis_chunks(x, num_chunks, chunk) for x in (states, keys, starts))
         actions = jax.lax.map(lambda xs: jax.vmap(first_action)(*xs), chunked)
         return actions.reshape(num_chunks * chunk, -1)[:n]
+
+    def relabel_sequential(model, obs, keys):
+        """Labels ``[R, T, A]`` of trajectories ``obs[R, T, O]``: MPC's plans at their states."""
+
+        def one_trajectory(traj_obs, traj_keys):
+            def body(carry, inputs):
+                solution, warm = carry
+                o, k = inputs
+                solution = plan(model, o, k, solution, warm, config.labels)[0]
+                return (shift(solution), jnp.bool_(True)), solution[0]
+
+            _, labels = jax.lax.scan(body, (initial_mean, jnp.bool_(False)), (traj_obs, traj_keys))
+            return labels
+
+        return jax.vmap(one_trajectory)(jnp.asarray(obs, jnp.float32), keys)
+
+    def label_trajectories(model, obs, actions, keys):
+        r, t = obs.shape[:2]
+
+        def flat(x):
+            return x.reshape((r * t,) + x.shape[2:])
+
+        if config.label_start == "sequential":
+            return relabel_sequential(model, obs, keys)
+        starts = None
+        if config.label_start == "learner":
+            starts = jax.vmap(lambda a: learner_warm_starts(a, horizon, midpoint))(actions)
+            starts = flat(starts)
+        return relabel_keyed(model, flat(obs), flat(keys), starts).reshape(r, t, -1)
 
     def relabel(model, states, key):
         return relabel_keyed(model, states, jax.random.split(key, jnp.shape(states)[0]))
@@ -185,21 +270,24 @@ def make_planner(env, config: PlannerConfig = PlannerConfig()) -> Planner:
         state = env.reset(reset_key)
 
         def body(carry, step_key):
-            state, solution = carry
-            solution, _ = plan(model, state.obs, step_key, solution)
+            state, solution, warm = carry
+            # the first step plans from scratch (PETS's variance), later ones from the shifted
+            # previous solution (the warm-start variance)
+            solution = plan(model, state.obs, step_key, solution, warm)[0]
             action = solution[0]
             next_state = env.step(state, action)
-            shifted = jnp.concatenate([solution[1:], midpoint[None]], axis=0)
-            return (next_state, shifted), (state.obs, action, next_state.reward, next_state.obs)
+            return ((next_state, shift(solution), jnp.bool_(True)),
+                    (state.obs, action, next_state.reward, next_state.obs))
 
         _, (obs, actions, rewards, next_obs) = jax.lax.scan(
-            body, (state, initial_mean), jax.random.split(plan_key, env.horizon)
+            body, (state, initial_mean, jnp.bool_(False)), jax.random.split(plan_key, env.horizon)
         )
         return Trajectory(obs=obs, actions=actions, rewards=rewards, next_obs=next_obs,
                           returns=jnp.sum(rewards))
 
-    return Planner(plan=jax.jit(plan), relabel=jax.jit(relabel),
+    return Planner(plan=jax.jit(plan, static_argnames="cem"), relabel=jax.jit(relabel),
                    relabel_keyed=jax.jit(relabel_keyed, static_argnames="chunk"),
+                   label_trajectories=jax.jit(label_trajectories),
                    mpc_episode=jax.jit(mpc_episode), score=jax.jit(score),
                    initial_mean=initial_mean, config=config)
 

@@ -56,6 +56,10 @@ class Preset:
             f"planner horizon {p.horizon}, {p.num_particles} particles, CEM "
             f"{p.cem.population}/{p.cem.elites} x {p.cem.iterations} it"
             + (", shared noise" if p.shared_noise else "")
+            + (f", warm-start variance x{p.warm_start_variance:g}" if p.warm_start_variance != 1 else "")
+            + (f"; labels from {p.label_start}" if p.label_start != "scratch" else "")
+            + (f", label CEM {p.labels.population}/{p.labels.elites} x {p.labels.iterations} it"
+               if p.label_cem is not None else "")
             + f"; {self.random_rollouts} random start rollout(s)"
         )
 

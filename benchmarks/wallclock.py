@@ -1,0 +1,128 @@
+"""Return against training wall-clock: FIT's learner vs PETS, from finished run folders.
+
+    python benchmarks/wallclock.py --fit RUN [RUN ...] --pets RUN [RUN ...] \
+        [--out benchmarks/results/wallclock] [--title TEXT]
+
+Each run's wall-clock is the cumulative ``seconds`` of its ``metrics.jsonl`` (every iteration
+as it ran, evaluation included; compile time excluded). The curves are FIT's
+``learner_return`` and PETS's ``pets_return`` on the runs' fixed evaluation episodes
+(``fitjax.evaluation``); several runs of one kind are drawn as their mean over the
+evaluations both have.
+
+The target is the higher of PETS's final return and FIT's final return (means over the runs);
+"time to target" is the first evaluation at or above it (seconds), and the ratio FIT / PETS is
+the issue's measure (PETS that never reaches the target: no ratio, FIT wins outright).
+Writes ``wallclock.png`` and ``wallclock.json`` into ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+import numpy as np
+
+from fitjax.runs import read_metrics
+
+
+def curve(run_dir: str, key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(iterations, cumulative seconds, returns) at the iterations where ``key`` was evaluated."""
+    rows = read_metrics(run_dir)
+    if not rows:
+        raise ValueError(f"{run_dir!r} has no metrics")
+    seconds = np.cumsum([float(r.get("seconds") or 0.0) for r in rows])
+    at = [i for i, r in enumerate(rows) if r.get(key) is not None]
+    if not at:
+        raise ValueError(f"{run_dir!r} has no {key!r} evaluations")
+    return (np.asarray([rows[i]["iteration"] for i in at]), seconds[at],
+            np.asarray([float(rows[i][key]) for i in at]))
+
+
+def mean_curve(runs: list[str], key: str) -> dict:
+    """Mean over runs at the evaluated iterations they share (seconds and returns)."""
+    curves = [curve(r, key) for r in runs]
+    common = sorted(set.intersection(*(set(c[0].tolist()) for c in curves)))
+    pick = lambda c, j: np.asarray([c[j][list(c[0]).index(i)] for i in common])  # noqa: E731
+    seconds = np.stack([pick(c, 1) for c in curves])
+    returns = np.stack([pick(c, 2) for c in curves])
+    return {"iterations": common, "seconds": seconds.mean(0), "return": returns.mean(0),
+            "return_std": returns.std(0), "runs": len(runs)}
+
+
+def time_to(c: dict, target: float) -> float | None:
+    hit = np.nonzero(np.asarray(c["return"]) >= target)[0]
+    return float(np.asarray(c["seconds"])[hit[0]]) if hit.size else None
+
+
+def compare(fit_runs: list[str], pets_runs: list[str]) -> dict:
+    fit, pets = mean_curve(fit_runs, "learner_return"), mean_curve(pets_runs, "pets_return")
+    target = max(float(fit["return"][-1]), float(pets["return"][-1]))
+    t_fit, t_pets = time_to(fit, target), time_to(pets, target)
+    return {
+        "fit": {k: np.asarray(v).tolist() for k, v in fit.items()},
+        "pets": {k: np.asarray(v).tolist() for k, v in pets.items()},
+        "fit_runs": [os.path.relpath(r) for r in fit_runs],
+        "pets_runs": [os.path.relpath(r) for r in pets_runs],
+        "target_return": target,
+        "fit_seconds_to_target": t_fit, "pets_seconds_to_target": t_pets,
+        "fit_over_pets_time_to_target": (t_fit / t_pets) if t_fit and t_pets else None,
+        "fit_total_seconds": float(fit["seconds"][-1]),
+        "pets_total_seconds": float(pets["seconds"][-1]),
+    }
+
+
+def plot(result: dict, path: str, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for name, label, style in (("fit", "FIT learner", "-"), ("pets", "PETS", ":")):
+        c = result[name]
+        s, r, sd = (np.asarray(c[k]) / (60 if k == "seconds" else 1)
+                    for k in ("seconds", "return", "return_std"))
+        ax.plot(s, r, style, marker=".", label=f"{label} ({c['runs']} run{'s' * (c['runs'] > 1)})")
+        if c["runs"] > 1:
+            ax.fill_between(s, r - sd, r + sd, alpha=0.2)
+    ax.axhline(result["target_return"], color="gray", lw=0.8, ls="--",
+               label=f"target {result['target_return']:.1f}")
+    lo = np.percentile(np.concatenate([result["fit"]["return"], result["pets"]["return"]]), 5)
+    ax.set_ylim(bottom=min(lo, result["target_return"]) - 10)
+    ax.set_xlabel("training wall-clock (minutes, this machine)")
+    ax.set_ylabel("return (fixed evaluation episodes)")
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--fit", nargs="+", required=True, help="FIT run folders")
+    p.add_argument("--pets", nargs="+", required=True, help="PETS run folders")
+    p.add_argument("--out", default=os.path.join("benchmarks", "results", "wallclock"))
+    p.add_argument("--title", default="FIT learner vs PETS: return against training wall-clock")
+    args = p.parse_args(argv)
+    try:
+        result = compare(args.fit, args.pets)
+    except (ValueError, FileNotFoundError) as err:
+        print(f"wallclock: error: {err}", file=sys.stderr)
+        return 2
+    os.makedirs(args.out, exist_ok=True)
+    with open(os.path.join(args.out, "wallclock.json"), "w") as f:
+        json.dump(result, f, indent=2)
+    plot(result, os.path.join(args.out, "wallclock.png"), args.title)
+    ratio = result["fit_over_pets_time_to_target"]
+    print(f"target {result['target_return']:.1f}: FIT {result['fit_seconds_to_target']} s, PETS "
+          f"{result['pets_seconds_to_target']} s"
+          + (f", FIT / PETS = {ratio:.2f}" if ratio is not None else ""))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -108,7 +108,7 @@ def _planned_sequences(env, planner_cfg, model, obs, actions, keys):
     return jax.vmap(lambda o, k: solve(o, k, planner.initial_mean, False))(obs, keys)
 
 
-def measure_labels(run_dir: str) -> dict:
+def measure_labels(run_dir: str, only: list[str] | None = None, reps: int = 3) -> dict:
     cfg, env, state, iteration = runs.restore_run(run_dir)
     if cfg.algo != "fit":
         raise ValueError(f"labels needs a FIT run (its learner collects the states); {run_dir!r} "
@@ -135,6 +135,8 @@ def measure_labels(run_dir: str) -> dict:
            "reference": f"CEM from scratch, {REFERENCE_ITERATIONS} iterations",
            "reference_mean_cost": float(reference_cost.mean()), "settings": []}
     for name, start, factor, iterations, population in LABEL_SETTINGS:
+        if only and name not in only:
+            continue
         if iterations == 0:
             sequences = learner_warm_starts(actions, cfg.planner.horizon,
                                             sup.planner.initial_mean[0])
@@ -144,7 +146,7 @@ def measure_labels(run_dir: str) -> dict:
             sequences = jax.jit(lambda c=pcfg: _planned_sequences(env, c, model, obs, actions, keys))()
             planner = make_planner(env, pcfg)
             seconds = _median_seconds(lambda p=planner: p.label_trajectories(
-                model, obs[None], actions[None], keys[None]))
+                model, obs[None], actions[None], keys[None]), reps)
         cost = judged(obs, sequences, judge_keys)
         row = {"setting": name, "label_start": start, "warm_start_variance": factor,
                "iterations": iterations,
@@ -216,12 +218,19 @@ def main(argv=None) -> int:
     p.add_argument("--episodes", type=int, default=3, help="mpc: episodes")
     p.add_argument("--factors", default="1,0.25,0.0625",
                    help="mpc: comma-separated warm-start variance factors")
+    p.add_argument("--only", nargs="+", default=None,
+                   help=f"labels: only these settings (by name: {', '.join(repr(s[0]) for s in LABEL_SETTINGS)})")
+    p.add_argument("--reps", type=int, default=3, help="labels: timed calls per setting (median)")
     p.add_argument("--out", default=None, help="JSON file for the result")
     args = p.parse_args(argv)
     fitjax.enable_compilation_cache()
     try:
         if args.what == "labels":
-            result = measure_labels(args.run)
+            known = {s[0] for s in LABEL_SETTINGS}
+            unknown = sorted(set(args.only or ()) - known)
+            if unknown:
+                raise ValueError(f"unknown label settings {unknown}")
+            result = measure_labels(args.run, args.only, args.reps)
         else:
             result = measure_mpc(args.run, args.episodes,
                                  [float(x) for x in args.factors.split(",")])

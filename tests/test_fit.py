@@ -97,7 +97,9 @@ def test_regret_of_a_fit_run(short_env, fit_run):
         compute_regret(fit_run["cfg"], short_env, fit_run["s0"], jax.random.PRNGKey(0))
 
 
-@pytest.mark.parametrize("start, take", [("learner", 5), ("sequential", None)])
+@pytest.mark.parametrize("start, take", [
+    pytest.param("learner", 5, id="learner"),
+    pytest.param("sequential", None, id="sequential", marks=pytest.mark.slow)])
 def test_warm_started_labels_and_their_regret(short_env, fit_run, start, take):
     # Labels planned from the learner's actions (or MPC's shifted plan along the trajectory):
     # the final supervisor relabels each state with the same start and keys, so f_N == 0.

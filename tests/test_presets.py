@@ -41,3 +41,17 @@ def test_unknown_names_are_clear():
         get_preset("huge", "reacher")
     with pytest.raises(ValueError, match="no presets for environment 'hopper'"):
         get_preset("cpu", "hopper")
+
+
+@pytest.mark.parametrize("env", ["reacher", "pusher", "cartpole"])
+def test_pets_and_paper_presets_plan_exactly_like_pets_and_cpu_warm_starts(env):
+    for name in ("pets", "paper"):
+        planner = get_preset(name, env).planner
+        assert (planner.warm_start_variance, planner.label_start, planner.label_cem) == (1.0, "scratch", None)
+    cpu = get_preset("cpu", env).planner
+    assert cpu.warm_start_variance == 1 / 16 and cpu.labels.iterations == 1
+    if env == "pusher":  # MPC's own plans along the trajectory, the controller's population
+        assert cpu.label_start == "sequential" and cpu.labels.population == cpu.cem.population
+    else:
+        assert cpu.label_start == "learner" and cpu.labels.population == cpu.cem.population // 2
+    assert "warm-start variance x0.0625" in get_preset("cpu", env).describe()

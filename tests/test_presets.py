@@ -50,8 +50,6 @@ def test_pets_and_paper_presets_plan_exactly_like_pets_and_cpu_warm_starts(env):
         assert (planner.warm_start_variance, planner.label_start, planner.label_cem) == (1.0, "scratch", None)
     cpu = get_preset("cpu", env).planner
     assert cpu.warm_start_variance == 1 / 16 and cpu.labels.iterations == 1
-    if env == "pusher":  # MPC's own plans along the trajectory, the controller's population
-        assert cpu.label_start == "sequential" and cpu.labels.population == cpu.cem.population
-    else:
-        assert cpu.label_start == "learner" and cpu.labels.population == cpu.cem.population // 2
+    # MPC's own plans along the trajectory, the controller's population
+    assert cpu.label_start == "sequential" and cpu.labels.population == cpu.cem.population
     assert "warm-start variance x0.0625" in get_preset("cpu", env).describe()

@@ -9,8 +9,7 @@
 - ``cpu``: sized for a 2-core CPU (2x200 networks, 5 particles, 3 CEM iterations, common
   TS-inf noise, a minimum number of model-training steps, 10 random start rollouts) and with
   warm-started CEM: MPC and labels start from a warm start with 1/16 of PETS's variance,
-  labels with one CEM iteration from the learner's own actions (half the population; Pusher:
-  from MPC's shifted plan along the trajectory, the full population) (see
+  labels with one CEM iteration from MPC's shifted plan along the learner's trajectory (see
   the comments below, docs/presets.md and docs/warm-start.md for measurements). PETS run
   with this preset uses the same MPC as FIT's supervisor.
 - ``smoke``: tiny, for tests and CI.
@@ -105,22 +104,18 @@ def get_preset(name: str, env_name: str) -> Preset:
                                   learning_rate=lr, epochs=5, batch_size=32, min_steps=2000)
         # Warm starts (docs/warm-start.md): MPC re-plans from its shifted previous solution
         # with 1/16 of PETS's initial variance (Reacher, a 5-iteration model, 3 goals: -76.6
-        # with PETS's, -48.7 with 1/16). Reacher's (and Cartpole's, unmeasured) labels start
-        # from the learner's own next actions with that variance and one CEM iteration of half
-        # the population (planned cost under the model 1.01x that of 10 iterations from
-        # scratch, against 1.31x for the 3 from scratch before, at ~1/6 of the cost per state).
+        # with PETS's, -48.7 with 1/16).
         cem_cfg = CEMConfig(population=population, elites=elites, iterations=3, alpha=0.1,
                             epsilon=1e-3)
-        # Pusher's labels (its learner's actions are further from its plans): MPC's shifted
-        # plan along the trajectory with one full-population iteration scored 1.008x the
-        # reference against 1.028x for 3 from scratch and 1.05-1.09x from the learner's actions.
-        if env_name == "pusher":
-            labels = dict(label_start="sequential",
-                          label_cem=dataclasses.replace(cem_cfg, iterations=1))
-        else:
-            labels = dict(label_start="learner",
-                          label_cem=dataclasses.replace(cem_cfg, population=population // 2,
-                                                        elites=elites // 2, iterations=1))
+        # Labels: MPC's own plan at every visited state (the shifted previous solution along
+        # the trajectory, "sequential") with one CEM iteration of the full population: the
+        # learner imitates the controller evaluated as its supervisor. Label cost under the
+        # model vs 10 iterations from scratch: Reacher 0.957x, Pusher 1.008x (3 from scratch,
+        # before: 1.307x, 1.028x). Labels started from the learner's own actions scored about
+        # as well (Reacher 0.99-1.01x) but tie the labels to the learner: in a real run the
+        # label-learner gap fell 10x and the learner stalled (seed 0, iteration 25: -63 against
+        # -52 for labels from scratch).
+        labels = dict(label_start="sequential", label_cem=dataclasses.replace(cem_cfg, iterations=1))
         planner = PlannerConfig(horizon=25, num_particles=5, shared_noise=True, relabel_chunk=8,
                                 cem=cem_cfg, warm_start_variance=1 / 16, **labels)
     else:  # smoke

@@ -11,7 +11,8 @@ evaluations both have.
 
 The target is the higher of PETS's final return and FIT's final return (means over the runs);
 "time to target" is the first evaluation at or above it (seconds), and the ratio FIT / PETS is
-the issue's measure (PETS that never reaches the target: no ratio, FIT wins outright).
+the issue's measure (PETS that never reaches the target: no ratio, FIT wins outright); the
+same for "within 5% / 16% of the target" (the paper's claim is "within 16% of PETS").
 Writes ``wallclock.png`` and ``wallclock.json`` into ``--out``.
 """
 
@@ -25,6 +26,9 @@ import sys
 import numpy as np
 
 from fitjax.runs import read_metrics
+
+
+TOLERANCES = (0.05, 0.16)
 
 
 def curve(run_dir: str, key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -60,6 +64,12 @@ def compare(fit_runs: list[str], pets_runs: list[str]) -> dict:
     fit, pets = mean_curve(fit_runs, "learner_return"), mean_curve(pets_runs, "pets_return")
     target = max(float(fit["return"][-1]), float(pets["return"][-1]))
     t_fit, t_pets = time_to(fit, target), time_to(pets, target)
+    near = {}
+    for tol in TOLERANCES:  # "within x% of the target", as the paper's "within 16% of PETS"
+        level = target - tol * abs(target)
+        a, b = time_to(fit, level), time_to(pets, level)
+        near[f"{tol:g}"] = {"return": level, "fit_seconds": a, "pets_seconds": b,
+                            "fit_over_pets": (a / b) if a and b else None}
     return {
         "fit": {k: np.asarray(v).tolist() for k, v in fit.items()},
         "pets": {k: np.asarray(v).tolist() for k, v in pets.items()},
@@ -70,6 +80,7 @@ def compare(fit_runs: list[str], pets_runs: list[str]) -> dict:
         "fit_over_pets_time_to_target": (t_fit / t_pets) if t_fit and t_pets else None,
         "fit_total_seconds": float(fit["seconds"][-1]),
         "pets_total_seconds": float(pets["seconds"][-1]),
+        "within": near,
     }
 
 
@@ -89,8 +100,9 @@ def plot(result: dict, path: str, title: str) -> None:
             ax.fill_between(s, r - sd, r + sd, alpha=0.2)
     ax.axhline(result["target_return"], color="gray", lw=0.8, ls="--",
                label=f"target {result['target_return']:.1f}")
-    lo = np.percentile(np.concatenate([result["fit"]["return"], result["pets"]["return"]]), 5)
-    ax.set_ylim(bottom=min(lo, result["target_return"]) - 10)
+    everything = np.concatenate([result["fit"]["return"], result["pets"]["return"]])
+    lo = np.percentile(everything, 5)
+    ax.set_ylim(min(lo, result["target_return"]) - 10, max(everything.max(), result["target_return"]) + 5)
     ax.set_xlabel("training wall-clock (minutes, this machine)")
     ax.set_ylabel("return (fixed evaluation episodes)")
     ax.set_title(title, fontsize=10)
@@ -121,6 +133,10 @@ def main(argv=None) -> int:
     print(f"target {result['target_return']:.1f}: FIT {result['fit_seconds_to_target']} s, PETS "
           f"{result['pets_seconds_to_target']} s"
           + (f", FIT / PETS = {ratio:.2f}" if ratio is not None else ""))
+    for tol, w in result["within"].items():
+        print(f"within {float(tol):.0%} ({w['return']:.1f}): FIT {w['fit_seconds']} s, PETS "
+              f"{w['pets_seconds']} s" + (f", FIT / PETS = {w['fit_over_pets']:.2f}"
+                                          if w["fit_over_pets"] is not None else ""))
     return 0
 
 

@@ -480,7 +480,7 @@ def main(argv=None):
     ])
     lines += ["", "## Compile (seconds, cold unless the cache is on)", ""]
     lines += C.md_table(rows, [
-        ("task", "task"), ("preset", "preset"), ("precision", "precision"),
+        ("task", "task"), ("preset", "preset"), ("variant", "planner"), ("precision", "precision"),
         ("learner_rollout_compile_s", "learner rollout"), ("mpc_episode_compile_s", "PETS rollout"),
         ("relabel_compile_s", "relabel"), ("plan_compile_s", "plan"), ("fit_step_compile_s", "FIT step"),
         ("pets_step_compile_s", "PETS step"),

@@ -342,10 +342,11 @@ def _assert_same_metrics(rows_a, rows_b):
                                            rtol=1e-5, atol=1e-5, err_msg=where)
 
 
-# Each case trains three small runs (~5 min on 2 cores): the fast selection keeps fit-linear;
-# the MLP's and PETS's capacity-independent draws are also unit-tested in test_learners,
-# test_dynamics and test_fit (grown states).
-ALGOS = [pytest.param("fit", "linear", id="fit-linear"),
+# Each case trains three small runs (~5 min on 2 cores), so all are slow (CI's 20 minutes);
+# the fast selection checks the same equivalence at the step level (test_fit: a grown state
+# continues like a longer run, FIT and PETS) and the capacity-independent draws in
+# test_learners, test_dynamics and test_buffer.
+ALGOS = [pytest.param("fit", "linear", id="fit-linear", marks=pytest.mark.slow),
          pytest.param("fit", "mlp", id="fit-mlp", marks=pytest.mark.slow),
          pytest.param("pets", "linear", id="pets", marks=pytest.mark.slow)]
 
@@ -384,6 +385,7 @@ def jax_leaves(tree):
     return [np.asarray(x) for x in jax.tree.leaves(tree)]
 
 
+@pytest.mark.slow  # reuses the fit-linear extension runs above
 def test_extension_refuses_to_shrink_and_falls_back_past_a_corrupt_checkpoint(
         tmp_path, tmp_path_factory, capsys):
     """An unfinished run extended from iteration 2; its first checkpoint after the extension is

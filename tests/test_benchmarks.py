@@ -65,7 +65,8 @@ def test_rollout_vs_relabel_quick(tmp_path):
     assert (tmp_path / "rollout_vs_relabel.png").stat().st_size > 1000
 
 
-def test_planner_quick(tmp_path):  # ~40 s on 2 shared cores
+@pytest.mark.slow  # ~65 s on one core; CI's 20-minute budget
+def test_planner_quick(tmp_path):
     _run("planner.py", tmp_path)
     rows = _rows(tmp_path / "planner.csv")
     assert {(r["precision"], r["xla_flags_variant"]) for r in rows} == {

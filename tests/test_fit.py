@@ -230,6 +230,7 @@ def test_bad_configs_are_clear():
     make_config(env="reacher", preset="smoke", eval_every=0, eval_episodes=0)  # never evaluated
 
 
+@pytest.mark.slow  # ~3 min on one core (compiling Reacher's MJX step inside the scan); CI's budget
 def test_learner_improves_from_random_start():
     """Smoke preset on Reacher: after a few FIT iterations the learner is far better than the
     uniform-random start that trained the first supervisor, and tracks the supervisor's labels."""

@@ -137,7 +137,8 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
             state.learner_history, state.learner.params,
         )
         # 2. the supervisor labels every visited state in one batched call (each plan started
-        # as config.planner.label_start says: from scratch, or from theta_i's own actions)
+        # as config.planner.label_start says: from scratch, from theta_i's own actions, or
+        # from MPC's shifted plan along the trajectory)
         states = _flat(traj.obs)
         rows = i * per_iteration + jnp.arange(per_iteration)
         labels = _flat(label(model, state.learner.params, traj.obs,

@@ -47,7 +47,7 @@ def _labels_at(planner, learner, model, obs, history, keys, cols, rollouts):
     training (``label_start="learner"``: from θ_i's own actions along its trajectories), one
     iteration per call. Sequential labels plan every state of the trajectories."""
     start = planner.config.label_start
-    per_it, obs_size = obs.shape[1:]
+    per_it = obs.shape[1]
 
     def one(inputs):
         it_obs, params, it_keys = inputs

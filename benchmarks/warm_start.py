@@ -61,6 +61,9 @@ LABEL_SETTINGS = (
     ("learner start, var /64, 1 it", "learner", 1 / 64, 1, None),
     ("sequential, var /16, 1 it", "sequential", 1 / 16, 1, None),
     ("sequential, var /16, 3 it", "sequential", 1 / 16, 3, None),
+    ("sequential, var /16, 1 it, population 200", "sequential", 1 / 16, 1, 200),
+    ("sequential, var /16, 1 it, population 100", "sequential", 1 / 16, 1, 100),
+    ("sequential, var /16, 2 it, population 200", "sequential", 1 / 16, 2, 200),
 )
 
 

@@ -50,6 +50,8 @@ def test_pets_and_paper_presets_plan_exactly_like_pets_and_cpu_warm_starts(env):
         assert (planner.warm_start_variance, planner.label_start, planner.label_cem) == (1.0, "scratch", None)
     cpu = get_preset("cpu", env).planner
     assert cpu.warm_start_variance == 1 / 16 and cpu.labels.iterations == 1
-    # MPC's own plans along the trajectory, the controller's population
-    assert cpu.label_start == "sequential" and cpu.labels.population == cpu.cem.population
+    # MPC's own plans along the trajectory, one iteration of 200 candidates / 20 elites
+    assert cpu.label_start == "sequential"
+    assert (cpu.labels.population, cpu.labels.elites) == (200, 20)
+    assert (cpu.labels.alpha, cpu.labels.epsilon) == (cpu.cem.alpha, cpu.cem.epsilon)
     assert "warm-start variance x0.0625" in get_preset("cpu", env).describe()

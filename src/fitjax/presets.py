@@ -9,9 +9,9 @@
 - ``cpu``: sized for a 2-core CPU (2x200 networks, 5 particles, 3 CEM iterations, common
   TS-inf noise, a minimum number of model-training steps, 10 random start rollouts) and with
   warm-started CEM: MPC and labels start from a warm start with 1/16 of PETS's variance,
-  labels with one CEM iteration from MPC's shifted plan along the learner's trajectory (see
-  the comments below, docs/presets.md and docs/warm-start.md for measurements). PETS run
-  with this preset uses the same MPC as FIT's supervisor.
+  labels with one CEM iteration (200 candidates) from MPC's shifted plan along the
+  learner's trajectory (see the comments below, docs/presets.md and docs/warm-start.md for
+  measurements). PETS run with this preset uses the same MPC as FIT's supervisor.
 - ``smoke``: tiny, for tests and CI.
 """
 
@@ -108,14 +108,18 @@ def get_preset(name: str, env_name: str) -> Preset:
         cem_cfg = CEMConfig(population=population, elites=elites, iterations=3, alpha=0.1,
                             epsilon=1e-3)
         # Labels: MPC's own plan at every visited state (the shifted previous solution along
-        # the trajectory, "sequential") with one CEM iteration of the full population: the
-        # learner imitates the controller evaluated as its supervisor. Label cost under the
-        # model vs 10 iterations from scratch: Reacher 0.957x, Pusher 1.008x (3 from scratch,
-        # before: 1.307x, 1.028x). Labels started from the learner's own actions scored about
+        # the trajectory, "sequential") with one CEM iteration of 200 candidates / 20 elites:
+        # the learner imitates the controller evaluated as its supervisor. Label cost under the
+        # model vs 10 iterations from scratch: Reacher 1.027x (full population 400: 0.963x),
+        # Pusher 1.013x (500: 1.008x); 3 iterations from scratch (before): 1.301x, 1.028x.
+        # Half the population halves the labels' cost, which makes a FIT iteration >= 3x
+        # cheaper than a PETS one. Labels started from the learner's own actions scored about
         # as well (Reacher 0.99-1.01x) but tie the labels to the learner: in a real run the
         # label-learner gap fell 10x and the learner stalled (seed 0, iteration 25: -63 against
         # -52 for labels from scratch).
-        labels = dict(label_start="sequential", label_cem=dataclasses.replace(cem_cfg, iterations=1))
+        labels = dict(label_start="sequential",
+                      label_cem=dataclasses.replace(cem_cfg, iterations=1, population=200,
+                                                    elites=20))
         planner = PlannerConfig(horizon=25, num_particles=5, shared_noise=True, relabel_chunk=8,
                                 cem=cem_cfg, warm_start_variance=1 / 16, **labels)
     else:  # smoke

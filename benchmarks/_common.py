@@ -24,7 +24,7 @@ from typing import Any, Callable, Iterable, Sequence
 USER_XLA_FLAGS = os.environ.get("XLA_FLAGS", "") if "fitjax" not in sys.modules else None
 
 import fitjax  # noqa: E402  (sets the XLA CPU flags before jax starts)
-from fitjax._xla import DEFAULT_XLA_FLAGS  # noqa: E402
+from fitjax.cpu import DEFAULT_XLA_FLAGS  # noqa: E402
 
 import jax  # noqa: E402
 

@@ -26,7 +26,7 @@ import mujoco.rollout
 import numpy as np
 
 from fitjax import envs
-from fitjax.rollout import batched_episodes, uniform_random_policy
+from fitjax.core.rollout import batched_episodes, uniform_random_policy
 
 RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
 

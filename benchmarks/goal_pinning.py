@@ -20,8 +20,9 @@ import jax
 import numpy as np
 
 import fitjax
-from fitjax import envs, evaluation, runs
-from fitjax.planner import make_planner
+from fitjax import envs, runs
+from fitjax.algorithms import evaluation
+from fitjax.supervisor.planner import make_planner
 from fitjax.supervisor import make_supervisor
 
 

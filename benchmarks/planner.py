@@ -38,10 +38,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from fitjax import envs
-from fitjax.buffer import buffer_add
-from fitjax.dynamics import DynamicsModel, swish
-from fitjax.presets import PRESETS, get_preset
-from fitjax.rollout import batched_episodes, uniform_random_policy
+from fitjax.core.buffer import buffer_add
+from fitjax.supervisor.ensemble import DynamicsModel, swish
+from fitjax.supervisor.presets import PRESETS, get_preset
+from fitjax.core.rollout import batched_episodes, uniform_random_policy
 from fitjax.supervisor import make_supervisor
 
 SCRIPT = os.path.abspath(__file__)

@@ -4,17 +4,17 @@ vs FIT's batched relabelling of the visited states, and whole FIT / PETS iterati
 For every task, preset and precision, in one run on the same machine, each case in its own
 subprocess (so its peak RSS is its own):
 
-1. learner rollout of one episode (linear policy, ``fitjax.rollout.rollout``) - once per task;
+1. learner rollout of one episode (linear policy, ``fitjax.core.rollout.rollout``) - once per task;
 2. PETS rollout of one episode (``planner.mpc_episode``: CEM planning at every step, serially);
 3. FIT relabelling of the learner episode's visited states in one batched ``planner.relabel``;
    also one ``planner.plan`` (per-state cost of planning one state on its own);
-4. a whole FIT iteration (``fitjax.fit.make_fit``, no evaluation episodes: FIT's own cost)
-   and a whole PETS iteration (``fitjax.pets.make_pets``), both jitted, model training included.
+4. a whole FIT iteration (``fitjax.algorithms.fit.make_fit``, no evaluation episodes: FIT's own cost)
+   and a whole PETS iteration (``fitjax.algorithms.pets.make_pets``), both jitted, model training included.
 
 Compile time (``jax.jit(f).lower(...).compile()``) is reported separately from steady state
 (median of warm calls, ``block_until_ready``). Plus relabel scaling (number of states, chunk
 size) and a ``--devices N`` case: relabel sharded over N forced host devices
-(``fitjax.sharding.sharded_relabel``).
+(``fitjax.algorithms.sharding.sharded_relabel``).
 
     python benchmarks/rollout_vs_relabel.py                    # smoke + cpu presets, all tasks
     python benchmarks/rollout_vs_relabel.py --presets smoke,cpu,pets,paper
@@ -43,13 +43,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from fitjax import envs
-from fitjax.buffer import buffer_add
-from fitjax.config import make_config
-from fitjax.fit import make_fit
+from fitjax.core.buffer import buffer_add
+from fitjax.algorithms.config import make_config
+from fitjax.algorithms.fit import make_fit
 from fitjax.learners import LearnerConfig, make_learner
-from fitjax.pets import PetsState, make_pets
-from fitjax.presets import PRESETS, get_preset
-from fitjax.rollout import rollout
+from fitjax.algorithms.pets import PetsState, make_pets
+from fitjax.supervisor.presets import PRESETS, get_preset
+from fitjax.core.rollout import rollout
 from fitjax.supervisor import make_supervisor
 
 SCRIPT = os.path.abspath(__file__)
@@ -215,7 +215,7 @@ def child_scaling(a):
 
 def child_devices(a):
     """Relabel of the episode's states: unsharded vs ``sharded_relabel`` on 1 and N devices."""
-    from fitjax.sharding import make_mesh, sharded_relabel
+    from fitjax.algorithms.sharding import make_mesh, sharded_relabel
 
     _, sup, state, obs = _trained_supervisor(a)
     obs = jnp.tile(obs, (-(-a["devices_states"] // obs.shape[0]), 1))[:a["devices_states"]]
@@ -493,7 +493,7 @@ def main(argv=None):
                                       ("compile_s", "compile s")])
     dev = [r for r in study_rows if r["study"] == "devices"]
     if dev:
-        lines += ["", f"## Sharded relabel (`fitjax.sharding.sharded_relabel`), "
+        lines += ["", f"## Sharded relabel (`fitjax.algorithms.sharding.sharded_relabel`), "
                       f"`--xla_force_host_platform_device_count={args.devices}` in a subprocess", "",
                   "Forced host devices share the same CPU cores, so this checks the mechanism and "
                   "its overhead, not a speed-up.", ""]

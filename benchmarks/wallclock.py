@@ -6,7 +6,7 @@
 Each run's wall-clock is the cumulative ``seconds`` of its ``metrics.jsonl`` (every iteration
 as it ran, evaluation included; compile time excluded). The curves are FIT's
 ``learner_return`` and PETS's ``pets_return`` on the runs' fixed evaluation episodes
-(``fitjax.evaluation``); several runs of one kind are drawn as their mean over the
+(``fitjax.algorithms.evaluation``); several runs of one kind are drawn as their mean over the
 evaluations both have.
 
 The target is the higher of PETS's final return and FIT's final return (means over the runs);

@@ -34,11 +34,12 @@ import jax.numpy as jnp
 import numpy as np
 
 import fitjax
-from fitjax import evaluation, runs
-from fitjax.cem import cem_minimize
+from fitjax.algorithms import evaluation
+from fitjax import runs
+from fitjax.supervisor.cem import cem_minimize
 from fitjax.learners import make_learner
-from fitjax.planner import learner_warm_starts, make_planner
-from fitjax.rollout import Trajectory, episode_from
+from fitjax.supervisor.planner import learner_warm_starts, make_planner
+from fitjax.core.rollout import Trajectory, episode_from
 from fitjax.supervisor import make_supervisor, row_keys
 
 REFERENCE_ITERATIONS = 10

@@ -3,7 +3,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from fitjax.buffer import (
+from fitjax.core.buffer import (
     buffer_add,
     buffer_grow,
     buffer_init,

@@ -7,8 +7,8 @@ import os
 import numpy as np
 import pytest
 
-from fitjax import cartpole_study
-from fitjax.cartpole_study import QUICK, StudyConfig
+from fitjax.analysis import cartpole_study
+from fitjax.analysis.cartpole_study import QUICK, StudyConfig
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from fitjax.cem import NAN_COST, CEMConfig, cem_minimize, constrained_variance, sample_sequences
+from fitjax.supervisor.cem import NAN_COST, CEMConfig, cem_minimize, constrained_variance, sample_sequences
 
 H, A = 4, 2
 LOW = -jnp.ones((A,), jnp.float32)

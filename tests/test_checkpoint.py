@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from fitjax import checkpoint
+from fitjax.runs import checkpoint
 
 
 def _state(seed=0):

@@ -50,7 +50,7 @@ def test_label_flags_set_the_planner():
     assert (planner.labels.iterations, planner.labels.population, planner.labels.elites) == (1, 20, 2)
     assert planner.cem.iterations == 2 and planner.cem.population == 32  # the controller's: unchanged
     # the config round-trips through config.json
-    from fitjax.config import config_from_dict
+    from fitjax.algorithms.config import config_from_dict
     import dataclasses
     assert config_from_dict(json.loads(cli.config_from_args(args).to_json())).planner == planner
     assert dataclasses.replace(planner, label_cem=None).labels == planner.cem
@@ -101,7 +101,7 @@ def test_train_resume_equivalence_and_outputs(tmp_path, capsys):
         assert "jax" in json.load(f)
 
     # evaluating the finished run on fresh episodes
-    from fitjax import evaluate
+    from fitjax.analysis import evaluate_run as evaluate
 
     result = evaluate.evaluate_run(full, episodes=3, supervisor_episodes=1, success_radius=0.5)
     assert result["iteration"] == 4
@@ -156,7 +156,7 @@ def test_nan_stops_with_message_and_keeps_results(tmp_path, capsys, monkeypatch)
                              "--eval-every", "0"])
     assert code == 2
     assert "NaN" in capsys.readouterr().err
-    from fitjax import checkpoint
+    from fitjax.runs import checkpoint
 
     assert checkpoint.latest_step(os.path.join(out, "checkpoints")) == 1
     assert len(runs.read_metrics(out)) == 2
@@ -174,7 +174,7 @@ def test_summarize_returns():
 
 
 def test_plot_axis_ignores_rare_blowups():
-    from fitjax.plotting import robust_lower_limit
+    from fitjax.runs.plotting import robust_lower_limit
 
     returns = [-150.0, -120.0, -4000.0] + [-60.0 + 5 * np.sin(i) for i in range(30)]
     floor = robust_lower_limit(returns)
@@ -257,7 +257,7 @@ def test_versions_record_the_git_commit_and_never_fail(tmp_path, monkeypatch):
 
 
 def test_resume_and_evaluation_fall_back_past_a_corrupt_newest_checkpoint(tmp_path, capsys):
-    from fitjax import checkpoint
+    from fitjax.runs import checkpoint
 
     out = str(tmp_path / "run")
     args = SMALL + ["--iterations", "4", "--checkpoint-every", "1", "--seed", "1", "--no-plot",
@@ -393,7 +393,7 @@ def test_extension_refuses_to_shrink_and_falls_back_past_a_corrupt_checkpoint(
     grows it. The result still equals a run started with 8 iterations."""
     import jax
 
-    from fitjax import checkpoint
+    from fitjax.runs import checkpoint
 
     out = str(tmp_path / "run")
     ckpt = os.path.join(out, "checkpoints")

@@ -1,4 +1,4 @@
-"""Tests of the PETS probabilistic ensemble (fitjax.dynamics), on tiny networks."""
+"""Tests of the PETS probabilistic ensemble (fitjax.supervisor.ensemble), on tiny networks."""
 
 import dataclasses
 
@@ -7,8 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from fitjax.buffer import buffer_add, buffer_init
-from fitjax.dynamics import (
+from fitjax.core.buffer import buffer_add, buffer_init
+from fitjax.supervisor.ensemble import (
     DynamicsModel,
     EnsembleConfig,
     make_ensemble,
@@ -353,7 +353,7 @@ def test_training_does_not_depend_on_the_buffer_capacity():
     """The holdout split, bootstrap and epoch shuffles are drawn per row, so the same rows
     train the same ensemble in a buffer of any capacity (a run extended to more iterations
     continues as if it had been sized for them)."""
-    from fitjax.dynamics import _masked_permutation
+    from fitjax.supervisor.ensemble import _masked_permutation
 
     key = jax.random.key(4)
     valid = jnp.broadcast_to(jnp.arange(300) < 120, (3, 300))

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from fitjax import envs
-from fitjax.rollout import rollout, uniform_random_policy
+from fitjax.core.rollout import rollout, uniform_random_policy
 
 NAMES = ("reacher", "pusher", "cartpole")
 RK4, EULER = mujoco.mjtIntegrator.mjINT_RK4, mujoco.mjtIntegrator.mjINT_EULER
@@ -87,7 +87,7 @@ class Jitted:
             return uniform_random_policy(env)(params, obs, key)
 
         self.reset, self.init, self.step = jax.jit(reset), jax.jit(init), jax.jit(step)
-        self.policy = policy  # static argument of fitjax.rollout.rollout: keep the same object
+        self.policy = policy  # static argument of fitjax.core.rollout.rollout: keep the same object
 
     def run(self, state, actions):
         """Python loop of the jitted step; returns the stacked states (host arrays)."""

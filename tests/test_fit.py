@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from fitjax import envs
-from fitjax.config import make_config
-from fitjax.fit import make_fit
-from fitjax.pets import make_pets
+from fitjax.algorithms.config import make_config
+from fitjax.algorithms.fit import make_fit
+from fitjax.algorithms.pets import make_pets
 
 HORIZON = 16
 
@@ -76,7 +76,7 @@ def test_scan_equals_repeated_steps(fit_run):
 
 
 def test_regret_of_a_fit_run(short_env, fit_run):
-    from fitjax.fit_regret import compute_regret
+    from fitjax.analysis.run_regret import compute_regret
 
     state = fit_run["state"]
     r = compute_regret(fit_run["cfg"], short_env, state, jax.random.PRNGKey(0))
@@ -103,7 +103,7 @@ def test_regret_of_a_fit_run(short_env, fit_run):
 def test_warm_started_labels_and_their_regret(short_env, fit_run, start, take):
     # Labels planned from the learner's actions (or MPC's shifted plan along the trajectory):
     # the final supervisor relabels each state with the same start and keys, so f_N == 0.
-    from fitjax.fit_regret import compute_regret
+    from fitjax.analysis.run_regret import compute_regret
 
     planner = dataclasses.replace(fit_run["cfg"].planner, label_start=start, warm_start_variance=0.25,
                                   label_cem=dataclasses.replace(fit_run["cfg"].planner.cem, iterations=1))
@@ -125,7 +125,7 @@ def test_warm_started_labels_and_their_regret(short_env, fit_run, start, take):
 def test_evaluation_protocol(short_env):
     """theta_{i+1} every eval_every iterations and psi_{i+1} every eval_supervisor_every (and
     both after the last), on episodes fixed per run: the same for FIT and PETS of one seed."""
-    from fitjax import evaluation
+    from fitjax.algorithms import evaluation
 
     cfg = _config(iterations=3, eval_every=2, eval_episodes=4, eval_supervisor_every=2,
                   eval_supervisor_episodes=2)
@@ -234,7 +234,7 @@ def test_bad_configs_are_clear():
 def test_learner_improves_from_random_start():
     """Smoke preset on Reacher: after a few FIT iterations the learner is far better than the
     uniform-random start that trained the first supervisor, and tracks the supervisor's labels."""
-    from fitjax.rollout import rollout, uniform_random_policy
+    from fitjax.core.rollout import rollout, uniform_random_policy
 
     env = envs.make("reacher", horizon=50)
     cfg = make_config(env="reacher", preset="smoke", learner="linear", iterations=6,
@@ -264,9 +264,9 @@ def _assert_trees_close(a, b, what):
 
 @pytest.mark.parametrize("algo", ["fit", "pets"])
 def test_grown_state_continues_like_a_longer_run(short_env, algo):
-    """A 2-iteration run grown to 4 iterations (fitjax.extend) equals a 4-iteration run: the
+    """A 2-iteration run grown to 4 iterations (fitjax.runs.restore) equals a 4-iteration run: the
     same seed gives the same iterations whatever the run was sized for."""
-    from fitjax.extend import grow_state, state_shapes
+    from fitjax.runs.restore import grow_state, state_shapes
 
     make = make_fit if algo == "fit" else make_pets
     short_cfg, long_cfg = _config(algo=algo, iterations=2), _config(algo=algo, iterations=4)

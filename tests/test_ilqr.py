@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from fitjax.ilqr import ILQRConfig, make_ilqr, mpc_episode, shift, zero_actions
+from fitjax.supervisor.ilqr import ILQRConfig, make_ilqr, mpc_episode, shift, zero_actions
 
 SWING = ILQRConfig(horizon=30, iterations=20)
 

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from fitjax.buffer import buffer_add, buffer_init
+from fitjax.core.buffer import buffer_add, buffer_init
 from fitjax.learners import LearnerConfig, make_learner, masked_mean_std, weighted_ridge
 
 O, A = 4, 2

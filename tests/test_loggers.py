@@ -1,4 +1,4 @@
-"""Optional loggers (fitjax.loggers): TensorBoard event files read back, W&B through a stand-in,
+"""Optional loggers (fitjax.runs.loggers): TensorBoard event files read back, W&B through a stand-in,
 clear errors when a package is missing, and train.py --logger end to end."""
 
 import glob
@@ -12,7 +12,9 @@ import types
 
 import pytest
 
-from fitjax import cli, loggers, runs
+from fitjax import cli, runs
+
+from fitjax.runs import loggers
 
 SMALL = ["--env", "cartpole", "--preset", "smoke", "--env-horizon", "12", "--eval-every", "2",
          "--quiet"]
@@ -98,7 +100,7 @@ def test_train_with_missing_logger_fails_before_any_work(tmp_path, capsys, monke
 
 
 def test_importing_fitjax_never_imports_the_logger_packages():
-    code = ("import sys; import fitjax, fitjax.loggers, fitjax.cli; fitjax.cli.build_parser(); "
+    code = ("import sys; import fitjax, fitjax.runs.loggers, fitjax.cli; fitjax.cli.build_parser(); "
             "print(sorted(m for m in ('tensorboardX', 'wandb') if m in sys.modules))")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]

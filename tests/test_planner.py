@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from flax import struct
 
-from fitjax.cem import CEMConfig
-from fitjax.planner import PlannerConfig, make_planner, perfect_model
+from fitjax.supervisor.cem import CEMConfig
+from fitjax.supervisor.planner import PlannerConfig, make_planner, perfect_model
 from toy_env import PointMass
 
 TINY = PlannerConfig(horizon=5, num_particles=4, relabel_chunk=3,
@@ -47,7 +47,7 @@ def toy():
 def test_noise_drawn_before_the_rollout_equals_drawing_each_step():
     # A model with ``draw`` (noise drawn for the whole horizon up front) scores exactly like the
     # same model drawing its noise from each step's key inside the rollout.
-    from fitjax.dynamics import DynamicsModel
+    from fitjax.supervisor.ensemble import DynamicsModel
 
     env = PointMass()
     params = linear_model(noise=0.3).params
@@ -220,7 +220,7 @@ def test_perfect_model_matches_env_step(reacher):
 def test_planner_scores_the_goal_it_was_given_not_a_predicted_one(reacher):
     """A model that moves the predicted goal onto the end effector cannot make a sequence look
     free: the cost compares the arm with the root observation's goal at every step (PETS)."""
-    from fitjax.dynamics import DynamicsModel
+    from fitjax.supervisor.ensemble import DynamicsModel
 
     assert reacher.episode_constant_dims == (7, 8, 9)
 
@@ -251,7 +251,7 @@ def test_planner_scores_the_goal_it_was_given_not_a_predicted_one(reacher):
 @pytest.mark.slow  # ~3-4 min on 2 CPU cores: MJX Reacher inside CEM compiles for 1-2.5 min
 def test_mpc_with_perfect_model_solves_reacher():
     from fitjax import envs
-    from fitjax.rollout import episode
+    from fitjax.core.rollout import episode
 
     env = envs.make("reacher", horizon=60)
     config = PlannerConfig(horizon=25, num_particles=1,  # the perfect model is deterministic
@@ -281,7 +281,7 @@ WARM = dataclasses.replace(TINY, warm_start_variance=0.25,
 
 def _cem_by_hand(planner, model, obs, key, start, var_factor, cem):
     """CEM started at ``start`` with ``var_factor`` x PETS's variance, straight from ``cem``."""
-    from fitjax.cem import cem_minimize
+    from fitjax.supervisor.cem import cem_minimize
 
     env = PointMass()
     var = jnp.square(env.action_high - env.action_low) / 16 * var_factor
@@ -291,7 +291,7 @@ def _cem_by_hand(planner, model, obs, key, start, var_factor, cem):
 
 
 def test_learner_warm_starts_are_the_next_actions_padded_with_the_fill():
-    from fitjax.planner import learner_warm_starts
+    from fitjax.supervisor.planner import learner_warm_starts
 
     actions = jnp.arange(8.0).reshape(4, 2)
     starts = learner_warm_starts(actions, 3, jnp.asarray([-1.0, -2.0]))

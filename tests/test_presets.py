@@ -2,8 +2,8 @@
 
 import pytest
 
-from fitjax.config import make_config
-from fitjax.presets import PRESETS, get_preset
+from fitjax.algorithms.config import make_config
+from fitjax.supervisor.presets import PRESETS, get_preset
 
 ENVS = ("reacher", "pusher", "cartpole")
 

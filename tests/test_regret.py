@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from fitjax import regret as R
+from fitjax.analysis import regret as R
 from fitjax.learners import LearnerConfig, linear_apply, make_learner
 
 N, T, O, A = 300, 48, 3, 2
@@ -229,7 +229,7 @@ def test_hindsight_mlp_beats_every_iterate():
     labels = np.tanh(states @ rng.normal(size=(3, 2))).astype(np.float32)
     learner = make_learner(LearnerConfig(kind="mlp", epochs=5, batch_size=16,
                                          learning_rate=1e-2), 3, 2, -1.0, 1.0)
-    from fitjax.buffer import buffer_add, buffer_init
+    from fitjax.core.buffer import buffer_add, buffer_init
 
     buf = buffer_init(n * t, {"obs": jnp.zeros(3), "label": jnp.zeros(2)})
     state = learner.init(jax.random.PRNGKey(0))

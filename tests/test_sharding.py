@@ -1,4 +1,4 @@
-"""fitjax.sharding on 2 forced host devices equals the 1-device / unsharded results (toy model).
+"""fitjax.algorithms.sharding on 2 forced host devices equals the 1-device / unsharded results (toy model).
 
 The check runs in a subprocess because the device count is fixed when JAX starts:
 ``XLA_FLAGS=--xla_force_host_platform_device_count=2`` plus fitjax's own flags.
@@ -14,9 +14,9 @@ CHILD = textwrap.dedent(
     import jax, jax.numpy as jnp, numpy as np
     from flax import struct
     import fitjax
-    from fitjax.cem import CEMConfig
-    from fitjax.planner import PlannerConfig, make_planner
-    from fitjax.sharding import make_mesh, sharded_relabel, sharded_seeds
+    from fitjax.supervisor.cem import CEMConfig
+    from fitjax.supervisor.planner import PlannerConfig, make_planner
+    from fitjax.algorithms.sharding import make_mesh, sharded_relabel, sharded_seeds
     from toy_env import PointMass
 
     assert jax.device_count() == 2, jax.devices()

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from fitjax import runs, study
-from fitjax.config import make_config
+from fitjax.algorithms.config import make_config
 
 
 def test_cells_of_the_full_study():

@@ -1,11 +1,11 @@
-"""fitjax.threefry reproduces jax.random bit for bit (it only changes how XLA:CPU compiles it)."""
+"""fitjax.core.threefry reproduces jax.random bit for bit (it only changes how XLA:CPU compiles it)."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from fitjax import threefry
+from fitjax.core import threefry
 
 SHAPES = [(), (1,), (3,), (400, 25, 7), (7, 5, 17)]
 

@@ -1,6 +1,6 @@
 """fitjax: Follow the Improving Teacher (FIT) with a PETS supervisor, in JAX and MuJoCo XLA."""
 
-from fitjax._xla import configure_xla_flags as _configure_xla_flags
+from fitjax.cpu import configure_xla_flags as _configure_xla_flags
 
 _configure_xla_flags()
 
@@ -17,7 +17,7 @@ def _import_mjx_quietly() -> None:
 
 _import_mjx_quietly()
 
-from fitjax._xla import enable_compilation_cache  # noqa: E402
+from fitjax.cpu import enable_compilation_cache  # noqa: E402
 
 __version__ = "0.1.0"
 

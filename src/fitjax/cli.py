@@ -10,6 +10,8 @@ import os
 import sys
 import time
 
+from fitjax.algorithms.build import make_algorithm
+
 DEFAULTS = dict(env="reacher", algo="fit", learner="linear", preset="cpu", iterations=5)
 
 
@@ -29,7 +31,7 @@ class _HelpFormatter(argparse.HelpFormatter):
 def build_parser() -> argparse.ArgumentParser:
     from fitjax import envs
     from fitjax.learners import LearnerConfig
-    from fitjax.presets import PRESETS
+    from fitjax.supervisor.presets import PRESETS
 
     p = argparse.ArgumentParser(
         prog="train.py",
@@ -111,8 +113,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def config_from_args(args):
-    from fitjax.cem import CEMConfig  # noqa: F401  (import keeps errors local)
-    from fitjax.config import make_config
+    from fitjax.supervisor.cem import CEMConfig  # noqa: F401  (import keeps errors local)
+    from fitjax.algorithms.config import make_config
     from fitjax.learners import LearnerConfig
 
     for name in ("iterations", "checkpoint_every", "rollouts"):
@@ -162,17 +164,6 @@ def _with_population(cem, population: int):
                                elites=max(1, min(cem.elites, population // 10 or 1)))
 
 
-def make_algorithm(cfg):
-    """(env, init, step, return-metric names) for a RunConfig."""
-    from fitjax import envs
-    from fitjax.fit import make_fit
-    from fitjax.pets import make_pets
-
-    env = envs.make(cfg.env, **dict(cfg.env_overrides))
-    init, step = (make_fit if cfg.algo == "fit" else make_pets)(cfg, env)
-    return env, init, step
-
-
 def _fail(msg: str) -> int:
     print(f"train.py: error: {msg}", file=sys.stderr)
     return 2
@@ -183,8 +174,9 @@ def train(args) -> int:
     from tqdm import tqdm
 
     import fitjax
-    from fitjax import checkpoint, loggers, runs
-    from fitjax.config import config_from_dict
+    from fitjax.runs import checkpoint, loggers
+    from fitjax import runs
+    from fitjax.algorithms.config import config_from_dict
 
     logger_kind = getattr(args, "logger", "none")
     try:
@@ -234,7 +226,7 @@ def train(args) -> int:
         with open(os.path.join(out, runs.VERSIONS_FILE), "w") as f:
             json.dump(runs.versions(), f, indent=2)
 
-    from fitjax.presets import get_preset
+    from fitjax.supervisor.presets import get_preset
 
     preset = dataclasses.replace(get_preset(cfg.preset, cfg.env), ensemble=cfg.ensemble, planner=cfg.planner)
     print(f"{cfg.algo.upper()} on {cfg.env}, {cfg.iterations} iterations, seed {seed} -> {out}")
@@ -246,7 +238,7 @@ def train(args) -> int:
     state = init_jit(jax.random.PRNGKey(seed))
     start = 0
     if args.resume:
-        from fitjax import extend
+        from fitjax.runs import restore as extend
 
         # the newest valid checkpoint, written before or after any extension, grown to cfg
         state, start, skipped = extend.restore_latest(
@@ -310,13 +302,13 @@ def train(args) -> int:
                 print(line)
         print(runs.format_final(summary))
     if not args.no_plot:
-        from fitjax.plotting import plot_returns
+        from fitjax.runs.plotting import plot_returns
 
         png = plot_returns([out], os.path.join(out, "returns.png"))
         print(f"plot: {png}")
         logger.log_image("returns", png, stop)
     if args.regret and cfg.algo == "fit" and stop == cfg.iterations:
-        from fitjax.fit_regret import analyse_run
+        from fitjax.analysis.run_regret import analyse_run
 
         r = analyse_run(out, args.regret_states)
         print(f"regret: {r['regret'][-1]:.4g} after {r['iterations']} iterations, growth exponent "
@@ -328,7 +320,7 @@ def train(args) -> int:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    from fitjax.checkpoint import CheckpointError
+    from fitjax.runs.checkpoint import CheckpointError
 
     try:
         return train(args)

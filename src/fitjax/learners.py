@@ -1,6 +1,6 @@
 """FIT's model-free learners, fitted on the aggregated DAgger dataset (paper, Algorithm 1).
 
-A learner is fitted on a fixed-capacity :class:`fitjax.buffer.Buffer` with fields
+A learner is fitted on a fixed-capacity :class:`fitjax.core.buffer.Buffer` with fields
 ``"obs"`` ``[cap, O]`` and ``"label"`` ``[cap, A]``; only rows ``[0, size)`` count
 (``buffer.mask()``), so nothing recompiles as the aggregate grows.
 
@@ -10,7 +10,7 @@ A learner is fitted on a fixed-capacity :class:`fitjax.buffer.Buffer` with field
   valid rows; inputs are standardised with statistics stored in the params.
 
 ``act`` clips to the action bounds and is a rollout policy ``(params, obs[O], key)``;
-``apply`` is the raw, differentiable output (used by :mod:`fitjax.regret`).
+``apply`` is the raw, differentiable output (used by :mod:`fitjax.analysis.regret`).
 """
 
 from __future__ import annotations
@@ -24,14 +24,14 @@ import numpy as np
 import optax
 from flax import struct
 
-from fitjax.buffer import Buffer, per_row_uniform
-from fitjax.stats import masked_mean, masked_mean_std  # noqa: F401  (re-exported)
+from fitjax.core.buffer import Buffer, per_row_uniform
+from fitjax.core.stats import masked_mean, masked_mean_std  # noqa: F401  (re-exported)
 
 KINDS = ("linear", "mlp")
 
 
 # --------------------------------------------------------------------------------------
-# The weighted ridge solve (also used by fitjax.regret)
+# The weighted ridge solve (also used by fitjax.analysis.regret)
 # --------------------------------------------------------------------------------------
 
 

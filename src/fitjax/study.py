@@ -13,7 +13,7 @@ copies its compact results (``metrics.jsonl``, ``config.json``, ``versions.json`
 whatever has finished:
 
 * ``table1.md``: the paper's Table 1 beside ours (final learner, supervisor and PETS returns
-  of the evaluation protocol of :mod:`fitjax.evaluation` at the last iteration, mean ± std
+  of the evaluation protocol of :mod:`fitjax.algorithms.evaluation` at the last iteration, mean ± std
   over seeds), seeds finished, learner/PETS ratio and the paper's "within 16% of PETS" claim;
 * ``figure1.png`` (Reacher and Pusher regret of the linear learner; training curves of the
   linear learner, its supervisor and PETS) and ``figure2.png`` (the curves for the MLP
@@ -219,7 +219,7 @@ def within_claim(learner: float, pets: float, within: float = WITHIN) -> bool:
 def render_table(rows: list[dict]) -> str:
     lines = ["# Table 1: final returns after the last iteration", "",
              "Mean ± std over seeds (seeds finished in brackets) of the evaluation after the last "
-             "iteration (`fitjax.evaluation`: the learner on 5 fixed episodes, the supervisor "
+             "iteration (`fitjax.algorithms.evaluation`: the learner on 5 fixed episodes, the supervisor "
              "and PETS's controller on the first 3 of them). Ratio: learner / PETS (returns are "
              "negative: < 1 means the learner is better). Within 16%: the learner's return is at "
              "most 16% worse than PETS's (the paper's claim).", ""]
@@ -380,7 +380,9 @@ def zero_action_baselines(out_dir: str, tasks: Iterable[str], seeds: Iterable[in
         import jax
         import jax.numpy as jnp
 
-        from fitjax import envs, evaluation
+        from fitjax import envs
+
+        from fitjax.algorithms import evaluation
 
         for task in missing:
             env = envs.make(task)
@@ -490,7 +492,7 @@ def run_cells(cells: list[Cell], args, extra: list[str]) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from fitjax import envs
-    from fitjax.presets import PRESETS
+    from fitjax.supervisor.presets import PRESETS
 
     p = argparse.ArgumentParser(prog="python -m fitjax.study", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -6,11 +6,11 @@ import dataclasses
 import json
 from typing import Any
 
-from fitjax.cem import CEMConfig
-from fitjax.dynamics import EnsembleConfig
+from fitjax.supervisor.cem import CEMConfig
+from fitjax.supervisor.ensemble import EnsembleConfig
 from fitjax.learners import LearnerConfig
-from fitjax.planner import PlannerConfig
-from fitjax.presets import get_preset
+from fitjax.supervisor.planner import PlannerConfig
+from fitjax.supervisor.presets import get_preset
 
 ALGOS = ("fit", "pets")
 # Bump when a change alters what a run with the same configuration computes (not its speed):
@@ -38,7 +38,7 @@ class RunConfig:
     beta: float = 0.0
     beta_decay: float = 1.0
     refresh_labels: bool = False  # relabel the whole aggregate with the newest supervisor
-    # Evaluation protocol (fitjax.evaluation): after iterations k, 2k, ... and always after the
+    # Evaluation protocol (fitjax.algorithms.evaluation): after iterations k, 2k, ... and always after the
     # last, the updated learner on ``eval_episodes`` fixed episodes and the updated supervisor's
     # (PETS: the controller's) MPC on the first ``eval_supervisor_episodes`` of them. 0 = never.
     eval_every: int = 1

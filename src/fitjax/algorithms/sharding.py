@@ -5,7 +5,7 @@ multi-host job after ``jax.distributed.initialize()``):
 
 * :func:`sharded_relabel` labels a batch of states with the planner, the states axis split
   over the mesh. Each state ``i`` is planned with ``jax.random.split(key, n)[i]``, the key
-  :meth:`fitjax.planner.Planner.relabel` gives it, so the actions equal the unsharded
+  :meth:`fitjax.supervisor.planner.Planner.relabel` gives it, so the actions equal the unsharded
   relabel's (bit for bit when the per-chunk batch matches; see ``chunk``).
 * :func:`sharded_seeds` initialises one FIT (or PETS) state per key and runs iterations,
   ``vmap`` over seeds with the seed axis split over the mesh.
@@ -25,7 +25,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from fitjax.planner import pad_to_multiple
+from fitjax.supervisor.planner import pad_to_multiple
 
 __all__ = ["make_mesh", "pad_to_multiple", "sharded_relabel", "sharded_seeds"]
 
@@ -46,7 +46,7 @@ def _axis(mesh: Mesh) -> tuple[str, int]:
 def sharded_relabel(planner, model, states, key, mesh: Mesh | None = None, chunk: int | None = None):
     """First planned actions ``[N, A]`` for ``states[N, O]``, the states split over ``mesh``.
 
-    ``planner`` comes from :func:`fitjax.planner.make_planner`, ``model`` is a
+    ``planner`` comes from :func:`fitjax.supervisor.planner.make_planner`, ``model`` is a
     ``DynamicsModel`` (replicated on every device). ``mesh`` is a 1-D mesh (default: all
     devices, axis ``"states"``). ``chunk``: states per vmapped chunk on each device (default:
     the planner's ``PlannerConfig.relabel_chunk``, which reproduces the unsharded relabel
@@ -92,7 +92,7 @@ def _sharded_relabel_fn(planner, mesh, name, chunk):
 def sharded_seeds(init: Callable, step: Callable, keys, mesh: Mesh | None = None,
                   num_steps: int = 1):
     """Run several seeds of a pure ``init(key) -> state`` / ``step(state) -> (state, metrics)``
-    pair (``fitjax.fit.make_fit`` or ``fitjax.pets.make_pets``), the seed axis split over
+    pair (``fitjax.algorithms.fit.make_fit`` or ``fitjax.algorithms.pets.make_pets``), the seed axis split over
     ``mesh`` (default: all devices, axis ``"seeds"``).
 
     Returns ``(states, metrics)``: the states after ``num_steps`` iterations with a leading

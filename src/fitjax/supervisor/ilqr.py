@@ -1,7 +1,7 @@
 """iLQR on known dynamics (the paper's Cartpole study, §8.4).
 
 Dynamics ``x' = f(x, u)`` are the true MJX physics from an observation
-(:func:`fitjax.planner.perfect_model`: ``env.qpos_qvel_from_obs`` -> ``env.pipeline_init`` ->
+(:func:`fitjax.supervisor.planner.perfect_model`: ``env.qpos_qvel_from_obs`` -> ``env.pipeline_init`` ->
 ``env.pipeline_step``), linearised by forward-mode AD (``jax.jacfwd``, vmapped over the
 horizon). The cost of a sequence is ``Σ_t env.cost(x_t, u_t, x_{t+1})`` plus an optional
 terminal cost ``φ(x_H)``. Because the stage cost reads the next state, its quadratic model is
@@ -24,7 +24,7 @@ from typing import Any, Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from fitjax.rollout import Trajectory
+from fitjax.core.rollout import Trajectory
 
 
 @dataclasses.dataclass(frozen=True)
@@ -80,7 +80,7 @@ def zero_actions(env, config: ILQRConfig) -> jax.Array:
 
 def make_dynamics(env) -> Callable[[jax.Array, jax.Array], jax.Array]:
     """``f(obs[O], action[A]) -> next_obs[O]``: the true MJX step from an observation."""
-    from fitjax.planner import perfect_model
+    from fitjax.supervisor.planner import perfect_model
 
     model = perfect_model(env)
     return lambda obs, action: model.predict(model.params, obs[None], action[None], None)[0]

@@ -15,7 +15,7 @@ was given, as PETS does, whatever the model predicts for those dims.
 
 Models are duck-typed: anything with ``predict(params, obs[P, O], act[P, A], noise) ->
 next_obs[P, O]``, ``params`` and optionally ``draw(key, P) -> noise``
-(``fitjax.dynamics.DynamicsModel``; without ``draw`` the noise is the step's PRNG key). The
+(``fitjax.supervisor.ensemble.DynamicsModel``; without ``draw`` the noise is the step's PRNG key). The
 noise of all ``horizon`` steps is drawn before each rollout. ``predict`` must be a static,
 hashable field; reuse the same model object structure to avoid recompiling.
 """
@@ -28,9 +28,9 @@ from typing import Any, Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from fitjax.cem import CEMConfig, CEMInfo, cem_minimize
-from fitjax.dynamics import draw_noise
-from fitjax.rollout import Trajectory
+from fitjax.supervisor.cem import CEMConfig, CEMInfo, cem_minimize
+from fitjax.supervisor.ensemble import draw_noise
+from fitjax.core.rollout import Trajectory
 
 LABEL_STARTS = ("scratch", "learner", "sequential")
 
@@ -45,7 +45,7 @@ class PlannerConfig:
     # States planned per vmapped chunk in ``relabel`` (``lax.map`` over chunks). On 2 CPU
     # cores, chunks of 8000-16000 particle rows (population x particles x chunk) were fastest:
     # bigger vmaps overflow the caches (and wait for the slowest CEM early stop). The presets
-    # set it per network (see ``fitjax.presets``).
+    # set it per network (see ``fitjax.supervisor.presets``).
     relabel_chunk: int = 4
     # Common random numbers: every candidate of a CEM iteration sees the same TS-inf sampling
     # noise (PETS draws fresh noise per candidate). Each candidate's cost is still a TS-inf
@@ -299,7 +299,7 @@ def perfect_model(env) -> Any:
     ``env.pipeline_init`` and advanced with ``env.pipeline_step``. Build it once per env: each
     call makes a new ``predict`` and so a new compilation of the planner.
     """
-    from fitjax.dynamics import DynamicsModel
+    from fitjax.supervisor.ensemble import DynamicsModel
 
     if not hasattr(env, "qpos_qvel_from_obs"):
         raise ValueError(f"{env!r} has no qpos_qvel_from_obs; a perfect model needs it")

@@ -20,7 +20,7 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 
-from fitjax.rollout import Policy, Trajectory, episode_from
+from fitjax.core.rollout import Policy, Trajectory, episode_from
 
 # fold_in constant that separates the evaluation stream from the run's training keys
 _EVAL_STREAM = 0x6576616C  # "eval"

@@ -1,35 +1,41 @@
-"""Extending a run to more iterations: grow a FIT/PETS state's fixed-capacity buffers.
+"""Restoring a run folder's state, grown to more iterations if the run was extended.
 
 A run's buffers are sized by ``RunConfig.iterations`` (FIT: the supervisor's transitions,
 the DAgger aggregate and ``learner_history``; PETS: the transitions). :func:`grow_state` pads
 them with zero rows to the shapes of a config with more iterations, which is exactly what a
 run created with that many iterations holds after the same number of steps: the unused rows
 of a buffer are zeros, and every random draw over buffer rows is made per row
-(:func:`fitjax.buffer.per_row_uniform`), so nothing the algorithms compute depends on the
+(:func:`fitjax.core.buffer.per_row_uniform`), so nothing the algorithms compute depends on the
 capacity. A grown run therefore continues as the longer run would have (up to float rounding
 in reductions over the padded rows); see ``docs/extending-runs.md``.
 
 :func:`restore_latest` restores a run folder's newest valid checkpoint whether it was written
-before or after an extension, and grows it to the current config.
+before or after an extension, and grows it to the current config; :func:`restore_run` does
+that for a run folder from its ``config.json``.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
+import os
+import sys
 from typing import Any, Sequence
 
 import jax
 import jax.numpy as jnp
 
-from fitjax.buffer import buffer_grow
-from fitjax.config import RunConfig
-from fitjax.fit import FitState, make_fit
-from fitjax.pets import PetsState, make_pets
+from fitjax.algorithms.build import make_algorithm, make_init_step
+from fitjax.algorithms.config import RunConfig, config_from_dict
+from fitjax.algorithms.fit import FitState
+from fitjax.algorithms.pets import PetsState
+from fitjax.core.buffer import buffer_grow
+from fitjax.runs import checkpoint, folder
 
 
 def state_shapes(config: RunConfig, env) -> Any:
     """``jax.eval_shape`` of the algorithm's ``init`` for ``config``: the state's shapes."""
-    init, _ = (make_fit if config.algo == "fit" else make_pets)(config, env)
+    init, _ = make_init_step(config, env)
     return jax.eval_shape(init, jax.random.PRNGKey(0))
 
 
@@ -74,12 +80,10 @@ def grow_state(state: FitState | PetsState, config: RunConfig, env, like: Any = 
 def restore_latest(ckpt_dir: str, config: RunConfig, env,
                    previous_iterations: Sequence[int] = (), like: Any = None
                    ) -> tuple[Any, int, list[tuple[int, str]]]:
-    """``(state, step, skipped)`` like :func:`fitjax.checkpoint.restore_latest_valid` for a run
+    """``(state, step, skipped)`` like :func:`fitjax.runs.checkpoint.restore_latest_valid` for a run
     now configured as ``config``: each checkpoint (newest first) is tried with ``config``'s
     shapes and then with those of the run's earlier iteration counts ``previous_iterations``
     (config.json's ``extended_from``), and the state restored is grown to ``config``."""
-    from fitjax import checkpoint
-
     like = state_shapes(config, env) if like is None else like
     earlier = [state_shapes(dataclasses.replace(config, iterations=n), env)
                for n in sorted(set(previous_iterations), reverse=True)
@@ -87,3 +91,28 @@ def restore_latest(ckpt_dir: str, config: RunConfig, env,
     state, step, skipped = checkpoint.restore_latest_valid(ckpt_dir, like, tuple(earlier))
     state = grow_state(state, config, env, like)
     return state, step, skipped
+
+
+def restore_run(run_dir: str):
+    """``(config, env, state, iteration)`` from a run folder's config and newest checkpoint
+    that restores (a warning on stderr names any newer one that does not). For a run that was
+    extended to more iterations, a checkpoint from before the extension restores too, grown
+    to the current config (:func:`restore_latest`).
+
+    Raises ``FileNotFoundError`` (not a run folder) or ``CheckpointError`` (no checkpoint,
+    or none restores) with a message naming the folder.
+    """
+    path = os.path.join(run_dir, folder.CONFIG_FILE)
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"{run_dir!r} is not a run folder (missing {folder.CONFIG_FILE})")
+    with open(path) as f:
+        saved = json.load(f)
+    cfg = config_from_dict(saved["config"])
+    env, init, _ = make_algorithm(cfg)
+    like = jax.eval_shape(init, jax.random.PRNGKey(0))
+    ckpt_dir = os.path.join(os.path.abspath(run_dir), folder.CHECKPOINT_DIR)
+    state, step, skipped = restore_latest(ckpt_dir, cfg, env, saved.get("extended_from", ()),
+                                          like=like)
+    if skipped:
+        print(checkpoint.describe_skipped(ckpt_dir, skipped, step), file=sys.stderr)
+    return cfg, env, state, step

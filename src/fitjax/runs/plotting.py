@@ -1,7 +1,7 @@
 """Training curves (the paper's Figures 1c/1d/2): learner, supervisor and PETS return per
-iteration on the run's fixed evaluation episodes (``fitjax.evaluation``), plus the return of
+iteration on the run's fixed evaluation episodes (``fitjax.algorithms.evaluation``), plus the return of
 each iteration's collection rollout (faint), several runs overlaid.
-``python -m fitjax.plotting RUN [RUN ...] --out FIG.png``."""
+``python -m fitjax.runs.plotting RUN [RUN ...] --out FIG.png``."""
 
 from __future__ import annotations
 

@@ -19,9 +19,9 @@ from __future__ import annotations
 
 import dataclasses
 
-from fitjax.cem import CEMConfig
-from fitjax.dynamics import EnsembleConfig
-from fitjax.planner import PlannerConfig
+from fitjax.supervisor.cem import CEMConfig
+from fitjax.supervisor.ensemble import EnsembleConfig
+from fitjax.supervisor.planner import PlannerConfig
 
 PRESETS = ("paper", "pets", "cpu", "smoke")
 

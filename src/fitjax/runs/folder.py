@@ -1,4 +1,4 @@
-"""Run folders: config and versions beside the metrics (JSONL), checkpoints and plots."""
+"""A run folder: config and versions beside the metrics (JSONL), summaries and checkpoints."""
 
 from __future__ import annotations
 
@@ -10,13 +10,13 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from fitjax.config import ALGORITHM_VERSION
+from fitjax.algorithms.config import ALGORITHM_VERSION
 
 METRICS_FILE = "metrics.jsonl"
 CONFIG_FILE = "config.json"
 VERSIONS_FILE = "versions.json"
 SUMMARY_FILE = "summary.json"
-EVALUATED = ("learner", "supervisor", "pets")  # the policies of fitjax.evaluation's protocol
+EVALUATED = ("learner", "supervisor", "pets")  # the policies of fitjax.algorithms.evaluation's protocol
 CHECKPOINT_DIR = "checkpoints"
 
 
@@ -127,41 +127,8 @@ def summarize_returns(rows: list[dict[str, Any]], key: str, last: int = 3) -> st
             f"{len(tail)} evaluated {sum(tail) / len(tail):.1f} (best {best:.1f} at iteration {best_it})")
 
 
-def restore_run(run_dir: str):
-    """``(config, env, state, iteration)`` from a run folder's config and newest checkpoint
-    that restores (a warning on stderr names any newer one that does not). For a run that was
-    extended to more iterations, a checkpoint from before the extension restores too, grown
-    to the current config (:func:`fitjax.extend.restore_latest`).
-
-    Raises ``FileNotFoundError`` (not a run folder) or ``CheckpointError`` (no checkpoint,
-    or none restores) with a message naming the folder.
-    """
-    import sys
-
-    import jax
-
-    from fitjax import checkpoint, extend
-    from fitjax.cli import make_algorithm
-    from fitjax.config import config_from_dict
-
-    path = os.path.join(run_dir, CONFIG_FILE)
-    if not os.path.exists(path):
-        raise FileNotFoundError(f"{run_dir!r} is not a run folder (missing {CONFIG_FILE})")
-    with open(path) as f:
-        saved = json.load(f)
-    cfg = config_from_dict(saved["config"])
-    env, init, _ = make_algorithm(cfg)
-    like = jax.eval_shape(init, jax.random.PRNGKey(0))
-    ckpt_dir = os.path.join(os.path.abspath(run_dir), CHECKPOINT_DIR)
-    state, step, skipped = extend.restore_latest(ckpt_dir, cfg, env,
-                                                 saved.get("extended_from", ()), like=like)
-    if skipped:
-        print(checkpoint.describe_skipped(ckpt_dir, skipped, step), file=sys.stderr)
-    return cfg, env, state, step
-
-
 def final_evaluations(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    """For each evaluated policy, its newest evaluation in ``rows`` (fitjax.evaluation's metrics)."""
+    """For each evaluated policy, its newest evaluation in ``rows`` (fitjax.algorithms.evaluation's metrics)."""
     out = {}
     for who in EVALUATED:
         done = [r for r in rows if r.get(f"{who}_return") is not None]

@@ -135,7 +135,7 @@ def restore_latest_valid(directory: str, like: Any, alternatives: tuple = ()
                          ) -> tuple[Any, int, list[tuple[int, str]]]:
     """Restore the newest checkpoint in ``directory`` that restores and matches ``like``, or,
     failing that, one of ``alternatives`` (other shapes the run's state had, e.g. before the run
-    was extended to more iterations: see :mod:`fitjax.extend`), tried in order per checkpoint.
+    was extended to more iterations: see :mod:`fitjax.runs.restore`), tried in order per checkpoint.
 
     Returns ``(state, step, skipped)`` where ``skipped`` lists ``(step, reason)`` for each
     newer checkpoint that did not restore, newest first (the reason is ``like``'s). Raises

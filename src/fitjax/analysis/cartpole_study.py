@@ -1,7 +1,7 @@
 """The paper's Cartpole study (§8.4, Figures 3a/3b): OGD on a ridge-regularised linear learner
 with known dynamics and an improving iLQR supervisor, checked against Theorem 1 as stated.
 
-``python -m fitjax.cartpole_study --out runs/cartpole_study [--iterations N] [--quick]``
+``python -m fitjax.analysis.cartpole_study --out runs/cartpole_study [--iterations N] [--quick]``
 
 * Supervisor ``ψ_i(s) = clip(iLQR(s) + b_i)``: ``iLQR(s)`` is the first action of an iLQR
   solve from ``s`` (zero initial actions, so a deterministic function of the state) and
@@ -13,7 +13,7 @@ with known dynamics and an improving iLQR supervisor, checked against Theorem 1 
   ``φ(s) = tanh(s / feature_scale)`` of the observation [x, θ, ẋ, θ̇].
 * Loss (the paper's "ridge regression, α = 1"): ``l_i(θ) = E_{S_i}||π_θ(s) − ψ_i(s)||² +
   (λ/2)||θ||²`` with λ = ``ridge`` on the whole θ, so every l_i is λ-strongly convex whatever
-  the data, and OGD (:func:`fitjax.regret.ogd_step`) uses ``η_i = 1/(α i)`` with α = λ,
+  the data, and OGD (:func:`fitjax.analysis.regret.ogd_step`) uses ``η_i = 1/(α i)`` with α = λ,
   projected onto K = {||θ|| ≤ radius}. θ* minimises ``Σ_i l_i(·, ψ_N)`` over K.
 * Theorem 1 (eq. 19) with α = λ, G = max ||[φ(s), 1]||, D = 2·radius and
   ``δ' = δ + λ·radius/(2G)`` (δ = action-box diameter): the ridge adds ``λθ``, at most
@@ -42,10 +42,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from fitjax import regret
-from fitjax.ilqr import ILQRConfig, label_states, make_ilqr, zero_actions
+from fitjax.analysis import regret
+from fitjax.supervisor.ilqr import ILQRConfig, label_states, make_ilqr, zero_actions
 from fitjax.learners import linear_apply
-from fitjax.rollout import batched_episodes
+from fitjax.core.rollout import batched_episodes
 
 
 @dataclasses.dataclass(frozen=True)
@@ -331,7 +331,7 @@ def run_study(config: StudyConfig, out: str) -> dict:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m fitjax.cartpole_study",
+    p = argparse.ArgumentParser(prog="python -m fitjax.analysis.cartpole_study",
                                 description=__doc__.split("\n\n")[0])
     p.add_argument("--out", required=True, help="output folder (PNGs and results.json)")
     p.add_argument("--iterations", type=int, default=None, help="OGD iterations N")

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from fitjax import threefry
+from fitjax.core import threefry
 
 # cost_fn(samples[N, H, A], key) -> costs[N]
 CostFn = Callable[[jax.Array, jax.Array], jax.Array]

@@ -8,11 +8,11 @@ follows PETS's ``BNN.train``: standardisation refitted on the training rows befo
 call, one bootstrap resample per member drawn per call and reshuffled each epoch,
 minibatches of ``batch_size`` (final partial batch masked), Adam on the summed member losses
 plus per-layer L2 decay and the bound penalty.  The data live in a fixed-capacity
-:class:`fitjax.buffer.Buffer` and the minibatch loop has a traced trip count, so nothing
+:class:`fitjax.core.buffer.Buffer` and the minibatch loop has a traced trip count, so nothing
 recompiles as the buffer fills.  Every random draw over the rows (holdout split, bootstrap,
 epoch shuffles) is made per row (``fold_in(key, row)``), so training on the same rows gives
 the same result in a buffer of any capacity (up to float rounding in the reductions): a run
-extended to more iterations (:mod:`fitjax.extend`) continues as if sized for them.
+extended to more iterations (:mod:`fitjax.runs.restore`) continues as if sized for them.
 
 For the planner, :func:`make_ensemble` returns ``dynamics_model(state) -> DynamicsModel``
 whose ``predict`` implements TS-inf: particle ``p`` is bound to member ``p % E``; there the
@@ -36,9 +36,9 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from fitjax import threefry
-from fitjax.buffer import Buffer, per_row_randint, per_row_uniform
-from fitjax.stats import masked_mean_std
+from fitjax.core import threefry
+from fitjax.core.buffer import Buffer, per_row_randint, per_row_uniform
+from fitjax.core.stats import masked_mean_std
 
 __all__ = [
     "DynamicsModel",
@@ -192,14 +192,14 @@ def soft_bound_variance(raw: jax.Array, max_logvar: jax.Array, min_logvar: jax.A
 def masked_standardization(x: jax.Array, mask: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Two-pass float32 mean/std of the rows of ``x[N, D]`` where ``mask[N]`` is true
     (population std, like ``np.std``); constant columns centre to exactly 0 and get std 1,
-    as does an empty mask (:func:`fitjax.stats.masked_mean_std`)."""
+    as does an empty mask (:func:`fitjax.core.stats.masked_mean_std`)."""
     return masked_mean_std(x, mask.astype(jnp.float32))
 
 
 def _masked_permutation(key: jax.Array, valid: jax.Array) -> jax.Array:
     """Indices ``[..., N]``: a random order of the ``valid`` positions first, then the rest.
 
-    Position ``n``'s sort key depends on ``(key, n)`` only (:func:`fitjax.buffer.per_row_uniform`)
+    Position ``n``'s sort key depends on ``(key, n)`` only (:func:`fitjax.core.buffer.per_row_uniform`)
     and the sort is stable, so the order of the valid positions does not depend on ``N``: a
     buffer grown to a larger capacity shuffles its rows exactly as before."""
     n = valid.shape[-1]

@@ -20,7 +20,7 @@ From a run folder: restore the last checkpoint and
 
 Writes ``regret.json`` and ``regret.png`` into the run folder.
 
-``python -m fitjax.fit_regret RUN [--states-per-iteration K]``
+``python -m fitjax.analysis.run_regret RUN [--states-per-iteration K]``
 """
 
 from __future__ import annotations
@@ -35,9 +35,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from fitjax import regret
+from fitjax.analysis import regret
 from fitjax.learners import make_learner
-from fitjax.planner import learner_warm_starts
+from fitjax.supervisor.planner import learner_warm_starts
 from fitjax.supervisor import make_supervisor, row_keys
 
 
@@ -222,7 +222,7 @@ def analyse_run(run_dir: str, states_per_iteration: int | None = None, seed: int
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m fitjax.fit_regret", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m fitjax.analysis.run_regret", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run", help="a FIT run folder written by train.py")
     p.add_argument("--states-per-iteration", type=int, default=None,
@@ -233,7 +233,7 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0, help="seed of the subsample and the floor's keys")
     args = p.parse_args(argv)
     import fitjax
-    from fitjax.checkpoint import CheckpointError
+    from fitjax.runs.checkpoint import CheckpointError
 
     fitjax.enable_compilation_cache()
     try:

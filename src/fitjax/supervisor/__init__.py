@@ -8,10 +8,10 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from fitjax.buffer import Buffer, buffer_add, buffer_init
-from fitjax.dynamics import Ensemble, EnsembleConfig, EnsembleState, make_ensemble
-from fitjax.planner import Planner, PlannerConfig, make_planner
-from fitjax.rollout import Trajectory, batched_episodes, uniform_random_policy
+from fitjax.core.buffer import Buffer, buffer_add, buffer_init
+from fitjax.supervisor.ensemble import Ensemble, EnsembleConfig, EnsembleState, make_ensemble
+from fitjax.supervisor.planner import Planner, PlannerConfig, make_planner
+from fitjax.core.rollout import Trajectory, batched_episodes, uniform_random_policy
 
 
 class Supervisor(NamedTuple):

@@ -5,7 +5,7 @@ state with the current supervisor psi_i in one batched call; append (s, psi_i(s)
 fixed-capacity DAgger aggregate; refit the learner on the aggregate; add the learner's
 (off-policy) transitions to the supervisor's data and retrain its ensemble (psi_{i+1}); then
 evaluate theta_{i+1} and psi_{i+1} on the run's fixed evaluation episodes
-(:mod:`fitjax.evaluation`). ``collection_return`` is the return of the rollout that
+(:mod:`fitjax.algorithms.evaluation`). ``collection_return`` is the return of the rollout that
 collected S_i (theta_i, before its refit).
 
 Every visited state is labelled with its own key, ``fold_in(label_key, row)`` for its row of
@@ -20,7 +20,7 @@ and over the parallel rollouts for beta mixing) a batched predicate turns ``cond
 ``select``, so both branches run: vmapped seeds pay for the supervisor's MPC evaluation every
 iteration, and beta > 0 plans at every collection step. The results are the same; for cheap
 vmapped runs set ``eval_supervisor_every=0`` and evaluate with
-:func:`fitjax.evaluation.mpc_episodes` separately.
+:func:`fitjax.algorithms.evaluation.mpc_episodes` separately.
 """
 
 from __future__ import annotations
@@ -31,13 +31,13 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from fitjax import evaluation
-from fitjax.buffer import Buffer, buffer_add, buffer_init, buffer_set
-from fitjax.config import RunConfig
-from fitjax.dynamics import EnsembleState
+from fitjax.algorithms import evaluation
+from fitjax.core.buffer import Buffer, buffer_add, buffer_init, buffer_set
+from fitjax.algorithms.config import RunConfig
+from fitjax.supervisor.ensemble import EnsembleState
 from fitjax.learners import LearnerState, make_learner
-from fitjax.rollout import batched_episodes
-from fitjax.stats import nonfinite
+from fitjax.core.rollout import batched_episodes
+from fitjax.core.stats import nonfinite
 from fitjax.supervisor import Supervisor, add_transitions, make_supervisor, row_keys, supervisor_label_key
 
 
@@ -54,7 +54,7 @@ class FitState:
     dagger: Buffer  # aggregate (obs, label, first_label) in iteration order: rows of S_i
     learner_history: Any  # theta_i stacked over iterations (the params that collected S_i)
     label_key: jax.Array  # constant: row r of the aggregate is labelled with fold_in(label_key, r)
-    eval_key: jax.Array  # constant: the run's evaluation episodes (fitjax.evaluation)
+    eval_key: jax.Array  # constant: the run's evaluation episodes (fitjax.algorithms.evaluation)
 
 
 def _flat(x):

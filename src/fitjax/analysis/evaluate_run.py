@@ -1,13 +1,13 @@
 """Evaluate a trained run on fresh episodes: the learner's return and how close it gets to the
 goal, and optionally the MPC supervisor's (costly: one CEM plan per step).
 
-``python -m fitjax.evaluate RUN [--episodes 20] [--supervisor-episodes 2] [--seed 1000]``
+``python -m fitjax.analysis.evaluate_run RUN [--episodes 20] [--supervisor-episodes 2] [--seed 1000]``
 
 Restores the run's last checkpoint, rolls out the final learner (FIT runs) on ``--episodes``
 episodes in parallel with reset keys drawn from ``--seed`` (fresh goals, not the run's own
 evaluation episodes), and the supervisor's MPC controller on the first
 ``--supervisor-episodes`` of the same episodes (PETS runs: the PETS controller), with the
-protocol of :mod:`fitjax.evaluation`. Reports the mean and standard deviation of the return, the final goal distance
+protocol of :mod:`fitjax.algorithms.evaluation`. Reports the mean and standard deviation of the return, the final goal distance
 (``env.goal_distance`` of the last observation: end effector to goal on Reacher, object to
 goal on Pusher, pole tip to upright on Cartpole) and the fraction of episodes that end within
 ``--success-radius`` metres. Writes ``evaluation.json`` into the run folder.
@@ -25,8 +25,8 @@ import numpy as np
 
 
 def _summary(env, traj, who: str, radius: float) -> dict:
-    """``fitjax.evaluation.summary`` of a batch of episodes, in this file's plain names."""
-    from fitjax import evaluation
+    """``fitjax.algorithms.evaluation.summary`` of a batch of episodes, in this file's plain names."""
+    from fitjax.algorithms import evaluation
 
     m = {k: np.asarray(v) for k, v in evaluation.summary(env, traj, who, radius).items()}
     distance = np.asarray(env.goal_distance(traj.next_obs[:, -1]))
@@ -49,7 +49,8 @@ def portable_path(path: str) -> str:
 def evaluate_run(run_dir: str, episodes: int = 20, supervisor_episodes: int = 0, seed: int = 1000,
                  success_radius: float = 0.05) -> dict:
     """Evaluate ``run_dir``'s last checkpoint; returns (and writes) the summary dict."""
-    from fitjax import evaluation, runs
+    from fitjax.algorithms import evaluation
+    from fitjax import runs
     from fitjax.learners import make_learner
     from fitjax.supervisor import make_supervisor
 
@@ -101,7 +102,7 @@ def format_result(result: dict) -> str:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m fitjax.evaluate", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m fitjax.analysis.evaluate_run", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run", help="a run folder written by train.py")
     p.add_argument("--episodes", type=int, default=20, help="learner episodes (FIT runs)")
@@ -111,7 +112,7 @@ def main(argv=None) -> int:
     p.add_argument("--success-radius", type=float, default=0.05, help="metres")
     args = p.parse_args(argv)
     import fitjax
-    from fitjax.checkpoint import CheckpointError
+    from fitjax.runs.checkpoint import CheckpointError
 
     fitjax.enable_compilation_cache()
     try:

@@ -2,7 +2,7 @@
 collects every rollout itself (on-policy model data). The "PETS" column of the paper's Table 1.
 
 ``collection_return`` is the return of the MPC rollout that collected the iteration's data;
-``pets_return`` (and the rest of :mod:`fitjax.evaluation`'s metrics) scores the controller of
+``pets_return`` (and the rest of :mod:`fitjax.algorithms.evaluation`'s metrics) scores the controller of
 the retrained model on the run's fixed evaluation episodes, the same protocol and, for the same
 seed, the same episodes as FIT's supervisor."""
 
@@ -14,11 +14,11 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from fitjax import evaluation
-from fitjax.buffer import Buffer
-from fitjax.config import RunConfig
-from fitjax.dynamics import EnsembleState
-from fitjax.stats import nonfinite
+from fitjax.algorithms import evaluation
+from fitjax.core.buffer import Buffer
+from fitjax.algorithms.config import RunConfig
+from fitjax.supervisor.ensemble import EnsembleState
+from fitjax.core.stats import nonfinite
 from fitjax.supervisor import add_transitions, make_supervisor
 
 

@@ -1,9 +1,9 @@
 """Helpers shared by the benchmark scripts: timing, machine/version info, child processes that
 report their own peak memory, and CSV/markdown output under ``benchmarks/results/``.
 
-Import this module *before* ``fitjax``/``jax`` (``import _common`` first): it records the
-user's ``XLA_FLAGS`` before fitjax appends its own, so child processes can be started with
-or without fitjax's XLA settings (:func:`child_env`).
+Importing it calls :func:`fitjax.configure_cpu` for the benchmark process (import it before
+any JAX work); child processes can be started with or without fitjax's XLA settings
+(:func:`child_env`).
 """
 
 from __future__ import annotations
@@ -18,15 +18,16 @@ import statistics
 import subprocess
 import sys
 import time
-from typing import Any, Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
 
-# Recorded before fitjax touches XLA_FLAGS (when this module is imported first).
-USER_XLA_FLAGS = os.environ.get("XLA_FLAGS", "") if "fitjax" not in sys.modules else None
+import jax
 
-import fitjax  # noqa: E402  (sets the XLA CPU flags before jax starts)
-from fitjax.cpu import DEFAULT_XLA_FLAGS  # noqa: E402
+import fitjax
+from fitjax import runs
+from fitjax.cpu import DEFAULT_XLA_FLAGS
 
-import jax  # noqa: E402
+fitjax.configure_cpu(cache=False)  # this benchmark process; children configure their own
 
 RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
 JSON_MARK = "@@BENCH_JSON@@ "  # prefix of the result line a child prints on stdout
@@ -42,8 +43,13 @@ def timed_compile(fn, *args, **kwargs):
     return compiled, time.perf_counter() - t0
 
 
-def time_calls(fn: Callable[[], Any], reps: int = 3, budget_s: float | None = None,
-               warmup: int | None = 1, auto_warmup_s: float = 1.0) -> dict:
+def time_calls(
+    fn: Callable[[], Any],
+    reps: int = 3,
+    budget_s: float | None = None,
+    warmup: int | None = 1,
+    auto_warmup_s: float = 1.0,
+) -> dict:
     """Steady-state timing of ``fn()`` (blocked until ready): ``warmup`` untimed calls, then
     up to ``reps`` timed calls, stopping early (after at least one) once the timed calls have
     used ``budget_s`` seconds. ``warmup=None`` (for already compiled functions): the first call
@@ -64,12 +70,12 @@ def time_calls(fn: Callable[[], Any], reps: int = 3, budget_s: float | None = No
         t0 = time.perf_counter()
         out = jax.block_until_ready(fn())
         times.append(time.perf_counter() - t0)
-    return {"median": statistics.median(times), "min": min(times), "n": len(times),
-            "times": times, "last": out}
+    return {"median": statistics.median(times), "min": min(times), "n": len(times), "times": times, "last": out}
 
 
-def time_interleaved(fns: dict[str, Callable[[], Any]], rounds: int = 5,
-                     budget_s: float | None = None) -> dict[str, dict]:
+def time_interleaved(
+    fns: dict[str, Callable[[], Any]], rounds: int = 5, budget_s: float | None = None
+) -> dict[str, dict]:
     """Time several already-compiled calls in interleaved rounds (one warm-up call each, then
     ``rounds`` rounds of one call per function, stopping after a round once ``budget_s`` is
     spent), so that a noisy, shared machine slows all of them alike. Returns per name
@@ -84,8 +90,10 @@ def time_interleaved(fns: dict[str, Callable[[], Any]], rounds: int = 5,
             times[name].append(time.perf_counter() - t0)
         if budget_s is not None and time.perf_counter() - t_start >= budget_s:
             break
-    return {name: {"median": statistics.median(t), "min": min(t), "n": len(t), "times": t,
-                   "last": out[name]} for name, t in times.items()}
+    return {
+        name: {"median": statistics.median(t), "min": min(t), "n": len(t), "times": t, "last": out[name]}
+        for name, t in times.items()
+    }
 
 
 def peak_rss_mb() -> float:
@@ -110,19 +118,6 @@ def children_peak_rss_mb() -> float:
 # ----------------------------------------------------------------------------- environment
 
 
-def _versions() -> dict:
-    import importlib.metadata as md
-
-    out = {}
-    for dist in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "flax", "optax", "numpy"):
-        try:
-            out[dist] = md.version(dist)
-        except md.PackageNotFoundError:
-            out[dist] = "-"
-    out["fitjax"] = fitjax.__version__
-    return out
-
-
 def _cpu_model() -> str:
     try:
         with open("/proc/cpuinfo") as f:
@@ -136,13 +131,17 @@ def _cpu_model() -> str:
 
 def machine_info() -> dict:
     """Flat dict describing the machine, versions and XLA settings (one CSV column each)."""
-    v = _versions()
+    v = runs.versions()
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     return {
         "machine": f"{platform.node()} {_cpu_model()} ({os.cpu_count()} CPUs)",
         "backend": f"{jax.default_backend()} x{jax.device_count()}",
-        "jax": v["jax"], "jaxlib": v["jaxlib"], "mujoco": v["mujoco"], "mujoco_mjx": v["mujoco-mjx"],
-        "fitjax": v["fitjax"], "python": platform.python_version(),
+        "jax": v["jax"],
+        "jaxlib": v["jaxlib"],
+        "mujoco": v["mujoco"],
+        "mujoco_mjx": v["mujoco-mjx"],
+        "fitjax": v["fitjax"],
+        "python": platform.python_version(),
         "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "load_avg_1m": round(load, 2),
         "date": datetime.datetime.now().isoformat(timespec="seconds"),
@@ -152,9 +151,11 @@ def machine_info() -> dict:
 def describe_machine(info: dict | None = None) -> str:
     """One markdown sentence from :func:`machine_info`."""
     i = info or machine_info()
-    return (f"{i['machine']}, {i['backend']}; jax {i['jax']}, jaxlib {i['jaxlib']}, mujoco {i['mujoco']}, "
-            f"mujoco-mjx {i['mujoco_mjx']}, fitjax {i['fitjax']}, Python {i['python']}; "
-            f"XLA_FLAGS=`{i['xla_flags']}`; load average {i['load_avg_1m']} ({i['date']}).")
+    return (
+        f"{i['machine']}, {i['backend']}; jax {i['jax']}, jaxlib {i['jaxlib']}, mujoco {i['mujoco']}, "
+        f"mujoco-mjx {i['mujoco_mjx']}, fitjax {i['fitjax']}, Python {i['python']}; "
+        f"XLA_FLAGS=`{i['xla_flags']}`; load average {i['load_avg_1m']} ({i['date']})."
+    )
 
 
 def _strip_fitjax_flags(flags: str) -> str:
@@ -162,13 +163,12 @@ def _strip_fitjax_flags(flags: str) -> str:
     return " ".join(t for t in flags.split() if t.split("=", 1)[0] not in names)
 
 
-def child_env(fitjax_flags: bool = True, extra_xla_flags: Sequence[str] = (),
-              **env_vars: str) -> dict:
-    """Environment for a child process: the user's ``XLA_FLAGS`` plus ``extra_xla_flags``;
-    fitjax then appends its own flags unless ``fitjax_flags`` is False
-    (``FITJAX_NO_XLA_FLAGS=1``)."""
+def child_env(fitjax_flags: bool = True, extra_xla_flags: Sequence[str] = (), **env_vars: str) -> dict:
+    """Environment for a child process: the user's ``XLA_FLAGS`` (without fitjax's) plus
+    ``extra_xla_flags``; the child's :func:`fitjax.configure_cpu` then appends fitjax's flags
+    unless ``fitjax_flags`` is False (``FITJAX_NO_XLA_FLAGS=1``)."""
     env = dict(os.environ)
-    user = USER_XLA_FLAGS if USER_XLA_FLAGS is not None else _strip_fitjax_flags(env.get("XLA_FLAGS", ""))
+    user = _strip_fitjax_flags(env.get("XLA_FLAGS", ""))
     flags = " ".join([user, *extra_xla_flags]).strip()
     if flags:
         env["XLA_FLAGS"] = flags
@@ -186,23 +186,22 @@ def emit_json(obj: dict) -> None:
     print(JSON_MARK + json.dumps(obj, default=float), flush=True)
 
 
-def run_child(argv: Sequence[str], env: dict | None = None, timeout: float | None = None,
-              echo: bool = True) -> dict:
+def run_child(argv: Sequence[str], env: dict | None = None, timeout: float | None = None, echo: bool = True) -> dict:
     """Run ``python argv...`` and return the dict it printed with :func:`emit_json`; adds
     ``wall_s`` and ``children_peak_rss_mb``. Raises ``RuntimeError`` with the child's stderr
     tail if it failed or printed no result."""
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, *argv], env=env, capture_output=True, text=True,
-                          timeout=timeout)
+    proc = subprocess.run([sys.executable, *argv], env=env, capture_output=True, text=True, timeout=timeout)
     result = None
     for line in proc.stdout.splitlines():
         if line.startswith(JSON_MARK):
-            result = json.loads(line[len(JSON_MARK):])
+            result = json.loads(line[len(JSON_MARK) :])
         elif echo:
             print("    " + line, flush=True)
     if proc.returncode != 0 or result is None:
-        raise RuntimeError(f"child {' '.join(argv)} failed (rc {proc.returncode}):\n"
-                           + "\n".join(proc.stderr.splitlines()[-30:]))
+        raise RuntimeError(
+            f"child {' '.join(argv)} failed (rc {proc.returncode}):\n" + "\n".join(proc.stderr.splitlines()[-30:])
+        )
     result["wall_s"] = time.perf_counter() - t0
     result["children_peak_rss_mb"] = children_peak_rss_mb()
     return result
@@ -236,15 +235,17 @@ def fmt(x: Any, digits: int = 3) -> str:
         return f"{int(x):,}"
     if x == 0:
         return "0"
-    if abs(x) >= 10 ** digits:
+    if abs(x) >= 10**digits:
         return f"{x:,.0f}"
     return f"{x:.{digits}g}" if abs(x) >= 1e-3 else f"{x:.2e}"
 
 
 def md_table(rows: Iterable[dict], columns: Sequence[tuple[str, str]]) -> list[str]:
     """Markdown table lines; ``columns`` is ``[(key, header), ...]``."""
-    lines = ["| " + " | ".join(h for _, h in columns) + " |",
-             "|" + "|".join("---" if i == 0 else "---:" for i in range(len(columns))) + "|"]
+    lines = [
+        "| " + " | ".join(h for _, h in columns) + " |",
+        "|" + "|".join("---" if i == 0 else "---:" for i in range(len(columns))) + "|",
+    ]
     for r in rows:
         lines.append("| " + " | ".join(fmt(r.get(k)) for k, _ in columns) + " |")
     return lines

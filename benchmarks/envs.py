@@ -18,13 +18,12 @@ import sys
 import tempfile
 import time
 
-import fitjax  # sets the XLA CPU flags before jax starts
-
 import jax
 import mujoco
 import mujoco.rollout
 import numpy as np
 
+import fitjax
 from fitjax import envs
 from fitjax.core.rollout import batched_episodes, uniform_random_policy
 
@@ -73,7 +72,7 @@ def c_rollout_speed(env, num_envs, reps):
     actions = rng.uniform(env.action_low, env.action_high, (num_envs, env.horizon, env.action_size))
     control = np.repeat(actions, env.config.frame_skip, axis=1).astype(np.float64)
     initial = np.tile(state, (num_envs, 1))
-    run = lambda: mujoco.rollout.rollout(m, d, initial, control)  # noqa: E731
+    run = lambda: mujoco.rollout.rollout(m, d, initial, control)
     run()
     times = []
     for _ in range(reps):
@@ -99,9 +98,15 @@ def reacher_compile_study(horizon):
         with tempfile.TemporaryDirectory() as cache:
             for phase, cache_dir in (("no cache", ""), ("cold cache", cache), ("warm cache", cache)):
                 out = subprocess.run(
-                    [sys.executable, os.path.abspath(__file__), "--compile-probe",
-                     f"{int(rolled)},{cache_dir},{horizon}"],
-                    capture_output=True, text=True, check=True,
+                    [
+                        sys.executable,
+                        os.path.abspath(__file__),
+                        "--compile-probe",
+                        f"{int(rolled)},{cache_dir},{horizon}",
+                    ],
+                    capture_output=True,
+                    text=True,
+                    check=True,
                 )
                 seconds = float(out.stdout.strip().splitlines()[-1])
                 variant = "rolled RK4 (base.py)" if rolled else "stock mjx.step"
@@ -121,6 +126,7 @@ def main(argv=None):
     parser.add_argument("--out", default=RESULTS)
     parser.add_argument("--compile-probe", help=argparse.SUPPRESS)  # internal: rolled,cache,horizon
     args = parser.parse_args(argv)
+    fitjax.configure_cpu(cache=False)  # the probes set their own cache
     if args.compile_probe:
         rolled, cache_dir, horizon = args.compile_probe.split(",")
         print(_compile_probe(bool(int(rolled)), cache_dir, int(horizon)))
@@ -138,9 +144,17 @@ def main(argv=None):
         for b in batches:
             compile_s, mjx_sps = mjx_rollout_speed(env, b, args.reps)
             c_sps = c_rollout_speed(env, b, args.reps)
-            rows.append({"task": task, "batch": b, "horizon": args.horizon, "compile_s": round(compile_s, 2),
-                         "mjx_steps_per_s": round(mjx_sps), "c_steps_per_s": round(c_sps),
-                         "c_over_mjx": round(c_sps / mjx_sps, 2)})
+            rows.append(
+                {
+                    "task": task,
+                    "batch": b,
+                    "horizon": args.horizon,
+                    "compile_s": round(compile_s, 2),
+                    "mjx_steps_per_s": round(mjx_sps),
+                    "c_steps_per_s": round(c_sps),
+                    "c_over_mjx": round(c_sps / mjx_sps, 2),
+                }
+            )
             print(rows[-1], flush=True)
     study = [] if (args.no_compile_study or "reacher" not in tasks) else reacher_compile_study(args.horizon)
 
@@ -162,8 +176,11 @@ def main(argv=None):
         "| task | batch | compile (s) | MJX env-steps/s | C env-steps/s | C / MJX |",
         "|---|---:|---:|---:|---:|---:|",
     ]
-    lines += [f"| {r['task']} | {r['batch']} | {r['compile_s']} | {r['mjx_steps_per_s']:,} | {r['c_steps_per_s']:,} | "
-              f"{r['c_over_mjx']} |" for r in rows]
+    lines += [
+        f"| {r['task']} | {r['batch']} | {r['compile_s']} | {r['mjx_steps_per_s']:,} | {r['c_steps_per_s']:,} | "
+        f"{r['c_over_mjx']} |"
+        for r in rows
+    ]
     if study:
         lines += ["", "Reacher batch-1 rollout compile time:", "", "| variant | compile (s) |", "|---|---:|"]
         lines += [f"| {r['variant']} | {r['compile_s']} |" for r in study]

@@ -30,19 +30,18 @@ import sys
 import tempfile
 import time
 
-import _common as C  # noqa: I001  (first: records XLA_FLAGS before fitjax changes them)
-
-import fitjax
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+import _common as C
+import fitjax
 from fitjax import envs
 from fitjax.core.buffer import buffer_add
-from fitjax.supervisor.ensemble import DynamicsModel, swish
-from fitjax.supervisor.presets import PRESETS, get_preset
 from fitjax.core.rollout import batched_episodes, uniform_random_policy
 from fitjax.supervisor import make_supervisor
+from fitjax.supervisor.ensemble import DynamicsModel, swish
+from fitjax.supervisor.presets import PRESETS, get_preset
 
 SCRIPT = os.path.abspath(__file__)
 PRECISIONS = ("float32", "bfloat16")
@@ -82,8 +81,7 @@ def matmul_chain(precision, steps, network=False, member_by_member=False):
 
     def chain(h, ws):  # h [E, M, i]
         if member_by_member:
-            return jnp.stack([layers(h[e], [w[e] for w in ws], "mi,io->mo", lambda w: w[0])
-                              for e in range(h.shape[0])])
+            return jnp.stack([layers(h[e], [w[e] for w in ws], "mi,io->mo", lambda w: w[0]) for e in range(h.shape[0])])
         return layers(h, ws, "emi,eio->emo", lambda w: w[:, :1, :])
 
     def run(x, ws):
@@ -127,7 +125,8 @@ def child_main(a):
         planner_cfg = dataclasses.replace(planner_cfg, shared_noise=a["shared_noise"])
     if heavy and a["heavy_iterations"]:
         planner_cfg = dataclasses.replace(
-            planner_cfg, cem=dataclasses.replace(planner_cfg.cem, iterations=a["heavy_iterations"]))
+            planner_cfg, cem=dataclasses.replace(planner_cfg.cem, iterations=a["heavy_iterations"])
+        )
     reps = 1 if heavy else a["reps"]
     data = {k: jnp.asarray(v) for k, v in np.load(a["data"]).items()}
     states = data["obs"][: a["relabel_states"]]
@@ -136,8 +135,7 @@ def child_main(a):
     # One model, trained once in float32; each precision plans with the same parameters.
     sup32 = make_supervisor(env, preset.ensemble, planner_cfg)
     buf = buffer_add(sup32.empty_transitions(data["obs"].shape[0]), data)
-    ens_state, _ = sup32.ensemble.train(sup32.ensemble.init(jax.random.PRNGKey(0)), buf,
-                                        jax.random.PRNGKey(1))
+    ens_state, _ = sup32.ensemble.train(sup32.ensemble.init(jax.random.PRNGKey(0)), buf, jax.random.PRNGKey(1))
     sizes = layer_sizes(preset.ensemble, sup32.ensemble.input_size, env.observation_size)
     macs = sum(i * o for i, o in zip(sizes[:-1], sizes[1:]))
     pop, particles, horizon = planner_cfg.cem.population, planner_cfg.num_particles, planner_cfg.horizon
@@ -158,8 +156,10 @@ def child_main(a):
         its = int(c_plan(model, states[0], k_plan, init_mean)[1].iterations)
         xk, *wk = jax.random.split(jax.random.PRNGKey(5), len(sizes))
         x0 = jax.random.normal(xk, (members, pop * particles // members, sizes[0]), jnp.float32)
-        ws = tuple(jax.random.normal(k, (members, i, o), jnp.float32) / np.sqrt(i)
-                   for k, i, o in zip(wk, sizes[:-1], sizes[1:]))
+        ws = tuple(
+            jax.random.normal(k, (members, i, o), jnp.float32) / np.sqrt(i)
+            for k, i, o in zip(wk, sizes[:-1], sizes[1:])
+        )
         timed = {
             "plan": lambda: c_plan(model, states[0], k_plan, init_mean),
             "relabel": lambda: c_rel(model, states, k_rel),
@@ -170,11 +170,9 @@ def child_main(a):
         chunk = min(planner_cfg.relabel_chunk, n)
         if chunk > 1:
             x0_rel = jnp.tile(x0, (1, chunk, 1))
-            timed.update({f"relabel_{k}": f for k, f in
-                          reference_timers(precision, horizon * its, x0_rel, ws).items()})
+            timed.update({f"relabel_{k}": f for k, f in reference_timers(precision, horizon * its, x0_rel, ws).items()})
         # Interleaved rounds, best of each: the ratios compare like with like on a noisy machine.
-        t = C.time_interleaved(timed, rounds=a["reps"] if not heavy else a["heavy_rounds"],
-                               budget_s=a["budget"])
+        t = C.time_interleaved(timed, rounds=a["reps"] if not heavy else a["heavy_rounds"], budget_s=a["budget"])
         best_of_layouts(t)
         if chunk == 1:
             t["relabel_matmul"], t["relabel_network"] = t["matmul"], t["network"]
@@ -208,23 +206,46 @@ def child_main(a):
         if not heavy and a["breakdown"]:
             # What the time goes to: the same plan with the mean model (no TS sampling noise)
             # and with a free model (no network at all: CEM sampling, costs, top-k only).
-            for name, m in (("mean_model", sup.ensemble.dynamics_model(ens_state, deterministic=True)),
-                            ("no_model", DynamicsModel(predict=_free_predict, params=()))):
+            for name, m in (
+                ("mean_model", sup.ensemble.dynamics_model(ens_state, deterministic=True)),
+                ("no_model", DynamicsModel(predict=_free_predict, params=())),
+            ):
                 c, _ = C.timed_compile(sup.planner.plan, m, states[0], k_plan, init_mean)
-                t = C.time_calls(lambda c=c, m=m: c(m, states[0], k_plan, init_mean), reps=reps,
-                                 budget_s=a["budget"], warmup=None)
+                t = C.time_calls(
+                    lambda c=c, m=m: c(m, states[0], k_plan, init_mean), reps=reps, budget_s=a["budget"], warmup=None
+                )
                 r[f"plan_{name}_s"] = t["median"]
         scale = iters_cfg / its if heavy and its != iters_cfg else 1.0
         r["scaled"] = scale != 1.0
         r["plan_s_scaled"] = r["plan_s"] * scale
         r["relabel_per_state_s_scaled"] = r["relabel_per_state_s"] * scale
-        r.update(macs_per_forward=macs, population=pop, particles=particles, horizon=horizon,
-                 members=members, hidden=str(preset.ensemble.hidden_sizes), relabel_states=n,
-                 relabel_chunk=planner_cfg.relabel_chunk, cem_iterations_config=iters_cfg,
-                 flop_per_plan=flop_plan)
+        r.update(
+            macs_per_forward=macs,
+            population=pop,
+            particles=particles,
+            horizon=horizon,
+            members=members,
+            hidden=str(preset.ensemble.hidden_sizes),
+            relabel_states=n,
+            relabel_chunk=planner_cfg.relabel_chunk,
+            cem_iterations_config=iters_cfg,
+            flop_per_plan=flop_plan,
+        )
         rows.append(r)
-        print({k: r[k] for k in ("precision", "plan_s", "relabel_per_state_s", "plan_gflops",
-                                 "matmul_gflops", "plan_over_matmul")}, flush=True)
+        print(
+            {
+                k: r[k]
+                for k in (
+                    "precision",
+                    "plan_s",
+                    "relabel_per_state_s",
+                    "plan_gflops",
+                    "matmul_gflops",
+                    "plan_over_matmul",
+                )
+            },
+            flush=True,
+        )
     if "float32" in actions:
         for r in rows:
             diff = np.abs(actions[r["precision"]] - actions["float32"])
@@ -246,39 +267,96 @@ def random_episode(task, horizon, path, seed):
     env = envs.make(task, **({"horizon": horizon} if horizon else {}))
     policy = uniform_random_policy(env)
     traj = jax.jit(lambda k: batched_episodes(env, policy, None, k, 1))(jax.random.PRNGKey(seed))
-    np.savez(path, obs=np.asarray(traj.obs[0]), action=np.asarray(traj.actions[0]),
-             next_obs=np.asarray(traj.next_obs[0]))
+    np.savez(
+        path, obs=np.asarray(traj.obs[0]), action=np.asarray(traj.actions[0]), next_obs=np.asarray(traj.next_obs[0])
+    )
 
 
 COLUMNS = [
-    "task", "preset", "precision", "noise", "xla_flags_variant", "hidden", "members", "population", "particles",
-    "horizon", "cem_iterations_config", "cem_iterations_run", "scaled", "plan_s", "plan_s_scaled",
-    "relabel_states", "relabel_chunk", "relabel_s", "relabel_per_state_s", "relabel_per_state_s_scaled",
-    "relabel_cem_iterations_mean", "macs_per_forward", "flop_per_plan", "plan_gflops", "relabel_gflops",
-    "matmul_s", "matmul_gflops", "plan_over_matmul", "relabel_rows_per_member",
-    "relabel_matmul_gflops", "relabel_over_matmul", "network_gflops", "network_over_matmul",
-    "relabel_network_over_matmul", "matmul_layout", "network_layout", "plan_mean_model_s", "plan_no_model_s",
-    "mean_abs_da_vs_f32_rel", "max_abs_da_vs_f32_rel", "plan_compile_s", "relabel_compile_s",
-    "plan_reps", "relabel_reps", "peak_rss_mb",
+    "task",
+    "preset",
+    "precision",
+    "noise",
+    "xla_flags_variant",
+    "hidden",
+    "members",
+    "population",
+    "particles",
+    "horizon",
+    "cem_iterations_config",
+    "cem_iterations_run",
+    "scaled",
+    "plan_s",
+    "plan_s_scaled",
+    "relabel_states",
+    "relabel_chunk",
+    "relabel_s",
+    "relabel_per_state_s",
+    "relabel_per_state_s_scaled",
+    "relabel_cem_iterations_mean",
+    "macs_per_forward",
+    "flop_per_plan",
+    "plan_gflops",
+    "relabel_gflops",
+    "matmul_s",
+    "matmul_gflops",
+    "plan_over_matmul",
+    "relabel_rows_per_member",
+    "relabel_matmul_gflops",
+    "relabel_over_matmul",
+    "network_gflops",
+    "network_over_matmul",
+    "relabel_network_over_matmul",
+    "matmul_layout",
+    "network_layout",
+    "plan_mean_model_s",
+    "plan_no_model_s",
+    "mean_abs_da_vs_f32_rel",
+    "max_abs_da_vs_f32_rel",
+    "plan_compile_s",
+    "relabel_compile_s",
+    "plan_reps",
+    "relabel_reps",
+    "peak_rss_mb",
 ]
-MACHINE_COLUMNS = ["machine", "backend", "jax", "jaxlib", "mujoco", "mujoco_mjx", "fitjax", "python",
-                   "xla_flags", "load_avg_1m", "date"]
+MACHINE_COLUMNS = [
+    "machine",
+    "backend",
+    "jax",
+    "jaxlib",
+    "mujoco",
+    "mujoco_mjx",
+    "fitjax",
+    "python",
+    "xla_flags",
+    "load_avg_1m",
+    "date",
+]
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--quick", action="store_true",
-                        help="tiny harness check: cartpole, smoke preset, 4 states, 1 rep, no breakdown")
+    parser.add_argument(
+        "--quick", action="store_true", help="tiny harness check: cartpole, smoke preset, 4 states, 1 rep, no breakdown"
+    )
     parser.add_argument("--task", default="reacher")
     parser.add_argument("--presets", default=",".join(PRESETS[::-1]), help="comma list (smoke,cpu,pets,paper)")
     parser.add_argument("--precisions", default=",".join(PRECISIONS))
-    parser.add_argument("--flags-presets", default="smoke,cpu",
-                        help="presets also run with FITJAX_NO_XLA_FLAGS=1 ('' to skip)")
-    parser.add_argument("--noise-presets", default="cpu,pets,paper",
-                        help="presets also run with the other TS-inf noise setting (shared <-> fresh)")
-    parser.add_argument("--heavy-iterations", type=int, default=1,
-                        help="CEM iterations actually run for pets/paper (0: the preset's own); "
-                             "per-plan times are then also reported scaled")
+    parser.add_argument(
+        "--flags-presets", default="smoke,cpu", help="presets also run with FITJAX_NO_XLA_FLAGS=1 ('' to skip)"
+    )
+    parser.add_argument(
+        "--noise-presets",
+        default="cpu,pets,paper",
+        help="presets also run with the other TS-inf noise setting (shared <-> fresh)",
+    )
+    parser.add_argument(
+        "--heavy-iterations",
+        type=int,
+        default=1,
+        help="CEM iterations actually run for pets/paper (0: the preset's own); "
+        "per-plan times are then also reported scaled",
+    )
     parser.add_argument("--relabel-states", type=int, default=16, help="states per relabel call (heavy: 4)")
     parser.add_argument("--reps", type=int, default=9, help="interleaved timing rounds (best of)")
     parser.add_argument("--heavy-rounds", type=int, default=5, help="rounds for pets/paper")
@@ -315,19 +393,32 @@ def main(argv=None):
             variants += [("no flags", False, None)] if preset in flags_presets else []
             variants += [("fitjax flags", True, not own_noise)] if preset in noise_presets else []
             for variant, flags, shared_noise in variants:
-                spec = {"task": args.task, "preset": preset, "precisions": precisions, "data": data,
-                        "relabel_states": 4 if preset in HEAVY else args.relabel_states,
-                        "reps": args.reps, "heavy_rounds": args.heavy_rounds,
-                        "budget": args.budget, "seed": args.seed,
-                        "heavy_iterations": args.heavy_iterations, "breakdown": not args.no_breakdown,
-                        "count_relabel_iterations": not args.quick, "shared_noise": shared_noise}
-                print(f"[{preset}, {variant}, noise {'own' if shared_noise is None else shared_noise}]",
-                      flush=True)
+                spec = {
+                    "task": args.task,
+                    "preset": preset,
+                    "precisions": precisions,
+                    "data": data,
+                    "relabel_states": 4 if preset in HEAVY else args.relabel_states,
+                    "reps": args.reps,
+                    "heavy_rounds": args.heavy_rounds,
+                    "budget": args.budget,
+                    "seed": args.seed,
+                    "heavy_iterations": args.heavy_iterations,
+                    "breakdown": not args.no_breakdown,
+                    "count_relabel_iterations": not args.quick,
+                    "shared_noise": shared_noise,
+                }
+                print(f"[{preset}, {variant}, noise {'own' if shared_noise is None else shared_noise}]", flush=True)
                 out = C.run_child([SCRIPT, "--child", json.dumps(spec)], env=C.child_env(fitjax_flags=flags))
                 mi = out["machine_info"]
                 for r in out["rows"]:
-                    r.update(task=args.task, preset=preset, xla_flags_variant=variant,
-                             peak_rss_mb=out["peak_rss_mb"], **{k: mi[k] for k in MACHINE_COLUMNS})
+                    r.update(
+                        task=args.task,
+                        preset=preset,
+                        xla_flags_variant=variant,
+                        peak_rss_mb=out["peak_rss_mb"],
+                        **{k: mi[k] for k in MACHINE_COLUMNS},
+                    )
                     rows.append(r)
     C.write_csv(os.path.join(args.out_dir, "planner.csv"), rows, COLUMNS + MACHINE_COLUMNS)
 
@@ -342,7 +433,8 @@ def main(argv=None):
         "*shared* = common random numbers across a CEM iteration's candidates (`PlannerConfig.shared_noise`). "
         "Plan = one `planner.plan` from the first state; relabel = "
         f"one `planner.relabel` of {args.relabel_states} states (pets/paper: 4). Plan, relabel and the "
-        f"references are timed in interleaved rounds (up to {args.reps}; pets/paper: {args.heavy_rounds}; at most {args.budget:.0f} s) and the "
+        f"references are timed in interleaved rounds (up to {args.reps}; pets/paper: "
+        f"{args.heavy_rounds}; at most {args.budget:.0f} s) and the "
         "best of each is reported, so that a noisy machine slows all of them alike. GFLOP/s counts only "
         "the ensemble matmuls (2 x pop x particles x horizon x CEM iterations run x sum(in x out)); the "
         "*matmul* reference is a jitted `lax.scan` of the same `[E, pop*P/E, in] @ [E, in, out]` chain, "
@@ -361,49 +453,103 @@ def main(argv=None):
         "## Seconds per plan / relabelled state, GFLOP/s",
         "",
     ]
-    lines += C.md_table(main_rows, [
-        ("preset", "preset"), ("precision", "precision"), ("noise", "TS-inf noise"), ("hidden", "net"),
-        ("cem_iterations_run", "CEM its run"),
-        ("plan_s", "plan s"), ("plan_s_scaled", "plan s (scaled)"), ("relabel_per_state_s", "relabel s/state"),
-        ("relabel_per_state_s_scaled", "relabel s/state (scaled)"), ("plan_gflops", "plan GFLOP/s"),
-        ("relabel_gflops", "relabel GFLOP/s"), ("matmul_gflops", "matmul GFLOP/s"),
-        ("matmul_layout", "matmul layout"),
-        ("plan_over_matmul", "plan / matmul"), ("network_over_matmul", "network / matmul"),
-        ("relabel_rows_per_member", "relabel rows/member"),
-        ("relabel_matmul_gflops", "matmul GFLOP/s (relabel shapes)"),
-        ("relabel_over_matmul", "relabel / matmul (relabel shapes)"),
-        ("relabel_network_over_matmul", "network / matmul (relabel shapes)"), ("peak_rss_mb", "peak RSS MiB"),
-    ])
+    lines += C.md_table(
+        main_rows,
+        [
+            ("preset", "preset"),
+            ("precision", "precision"),
+            ("noise", "TS-inf noise"),
+            ("hidden", "net"),
+            ("cem_iterations_run", "CEM its run"),
+            ("plan_s", "plan s"),
+            ("plan_s_scaled", "plan s (scaled)"),
+            ("relabel_per_state_s", "relabel s/state"),
+            ("relabel_per_state_s_scaled", "relabel s/state (scaled)"),
+            ("plan_gflops", "plan GFLOP/s"),
+            ("relabel_gflops", "relabel GFLOP/s"),
+            ("matmul_gflops", "matmul GFLOP/s"),
+            ("matmul_layout", "matmul layout"),
+            ("plan_over_matmul", "plan / matmul"),
+            ("network_over_matmul", "network / matmul"),
+            ("relabel_rows_per_member", "relabel rows/member"),
+            ("relabel_matmul_gflops", "matmul GFLOP/s (relabel shapes)"),
+            ("relabel_over_matmul", "relabel / matmul (relabel shapes)"),
+            ("relabel_network_over_matmul", "network / matmul (relabel shapes)"),
+            ("peak_rss_mb", "peak RSS MiB"),
+        ],
+    )
     lines += ["", "## Where a plan's time goes (float32 model vs mean model vs no model)", ""]
-    lines += C.md_table([r for r in main_rows if r.get("plan_no_model_s")], [
-        ("preset", "preset"), ("precision", "precision"), ("noise", "TS-inf noise"), ("plan_s", "TS-inf plan s"),
-        ("plan_mean_model_s", "mean model (no sampling noise) s"), ("plan_no_model_s", "no network s"),
-    ])
+    lines += C.md_table(
+        [r for r in main_rows if r.get("plan_no_model_s")],
+        [
+            ("preset", "preset"),
+            ("precision", "precision"),
+            ("noise", "TS-inf noise"),
+            ("plan_s", "TS-inf plan s"),
+            ("plan_mean_model_s", "mean model (no sampling noise) s"),
+            ("plan_no_model_s", "no network s"),
+        ],
+    )
     lines += ["", "## bfloat16 vs float32: chosen actions (same states, keys, parameters)", ""]
-    lines += C.md_table([r for r in main_rows if r["precision"] != "float32"], [
-        ("preset", "preset"), ("precision", "precision"), ("noise", "TS-inf noise"), ("relabel_states", "states"),
-        ("mean_abs_da_vs_f32_rel", "mean |Δa| / action range"), ("max_abs_da_vs_f32_rel", "max |Δa| / range"),
-    ])
-    lines += ["", "MPC returns per precision: see `rollout_vs_relabel.md` (same keys).", "",
-              "## XLA flags: fitjax's flags vs `FITJAX_NO_XLA_FLAGS=1` (subprocesses)", ""]
+    lines += C.md_table(
+        [r for r in main_rows if r["precision"] != "float32"],
+        [
+            ("preset", "preset"),
+            ("precision", "precision"),
+            ("noise", "TS-inf noise"),
+            ("relabel_states", "states"),
+            ("mean_abs_da_vs_f32_rel", "mean |Δa| / action range"),
+            ("max_abs_da_vs_f32_rel", "max |Δa| / range"),
+        ],
+    )
+    lines += [
+        "",
+        "MPC returns per precision: see `rollout_vs_relabel.md` (same keys).",
+        "",
+        "## XLA flags: fitjax's flags vs `FITJAX_NO_XLA_FLAGS=1` (subprocesses)",
+        "",
+    ]
     flag_rows = []
     for r in main_rows:
-        other = [o for o in rows if o["xla_flags_variant"] == "no flags" and o["preset"] == r["preset"]
-                 and o["precision"] == r["precision"] and o["noise"] == r["noise"]]
+        other = [
+            o
+            for o in rows
+            if o["xla_flags_variant"] == "no flags"
+            and o["preset"] == r["preset"]
+            and o["precision"] == r["precision"]
+            and o["noise"] == r["noise"]
+        ]
         if other:
             o = other[0]
-            flag_rows.append({"preset": r["preset"], "precision": r["precision"], "plan_on": r["plan_s"],
-                              "plan_off": o["plan_s"], "rel_on": r["relabel_per_state_s"],
-                              "rel_off": o["relabel_per_state_s"], "mm_on": r["matmul_gflops"],
-                              "mm_off": o["matmul_gflops"], "speedup": o["plan_s"] / r["plan_s"],
-                              "faster": "fitjax flags" if r["plan_s"] < o["plan_s"] else "no flags"})
-    lines += C.md_table(flag_rows, [
-        ("preset", "preset"), ("precision", "precision"), ("plan_on", "plan s (flags)"),
-        ("plan_off", "plan s (no flags)"), ("rel_on", "relabel s/state (flags)"),
-        ("rel_off", "relabel s/state (no flags)"), ("mm_on", "matmul GFLOP/s (flags)"),
-        ("mm_off", "matmul GFLOP/s (no flags)"), ("speedup", "no-flags time / flags time"),
-        ("faster", "faster"),
-    ])
+            flag_rows.append(
+                {
+                    "preset": r["preset"],
+                    "precision": r["precision"],
+                    "plan_on": r["plan_s"],
+                    "plan_off": o["plan_s"],
+                    "rel_on": r["relabel_per_state_s"],
+                    "rel_off": o["relabel_per_state_s"],
+                    "mm_on": r["matmul_gflops"],
+                    "mm_off": o["matmul_gflops"],
+                    "speedup": o["plan_s"] / r["plan_s"],
+                    "faster": "fitjax flags" if r["plan_s"] < o["plan_s"] else "no flags",
+                }
+            )
+    lines += C.md_table(
+        flag_rows,
+        [
+            ("preset", "preset"),
+            ("precision", "precision"),
+            ("plan_on", "plan s (flags)"),
+            ("plan_off", "plan s (no flags)"),
+            ("rel_on", "relabel s/state (flags)"),
+            ("rel_off", "relabel s/state (no flags)"),
+            ("mm_on", "matmul GFLOP/s (flags)"),
+            ("mm_off", "matmul GFLOP/s (no flags)"),
+            ("speedup", "no-flags time / flags time"),
+            ("faster", "faster"),
+        ],
+    )
     C.write_markdown(os.path.join(args.out_dir, "planner.md"), lines)
     print("\n".join(lines))
 

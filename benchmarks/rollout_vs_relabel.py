@@ -14,7 +14,7 @@ subprocess (so its peak RSS is its own):
 Compile time (``jax.jit(f).lower(...).compile()``) is reported separately from steady state
 (median of warm calls, ``block_until_ready``). Plus relabel scaling (number of states, chunk
 size) and a ``--devices N`` case: relabel sharded over N forced host devices
-(``fitjax.algorithms.sharding.sharded_relabel``).
+(``fitjax.algorithms.sharding.make_sharded_relabel``).
 
     python benchmarks/rollout_vs_relabel.py                    # smoke + cpu presets, all tasks
     python benchmarks/rollout_vs_relabel.py --presets smoke,cpu,pets,paper
@@ -35,22 +35,21 @@ import sys
 import tempfile
 import time
 
-import _common as C  # noqa: I001  (first: records XLA_FLAGS before fitjax changes them)
-
-import fitjax
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+import _common as C
+import fitjax
 from fitjax import envs
-from fitjax.core.buffer import buffer_add
 from fitjax.algorithms.config import make_config
 from fitjax.algorithms.fit import make_fit
-from fitjax.learners import LearnerConfig, make_learner
 from fitjax.algorithms.pets import PetsState, make_pets
-from fitjax.supervisor.presets import PRESETS, get_preset
+from fitjax.core.buffer import buffer_add
 from fitjax.core.rollout import rollout
+from fitjax.learners import LearnerConfig, make_learner
 from fitjax.supervisor import make_supervisor
+from fitjax.supervisor.presets import PRESETS, get_preset
 
 SCRIPT = os.path.abspath(__file__)
 PRECISIONS = ("float32", "bfloat16")
@@ -71,26 +70,35 @@ def _timing(fn, reps, budget):
 def child_learner(a):
     """Learner rollout of one episode; saves its transitions for the other children."""
     env = _make_env(a["task"], a["horizon"])
-    learner = make_learner(LearnerConfig(kind="linear"), env.observation_size, env.action_size,
-                           env.action_low, env.action_high)
+    learner = make_learner(
+        LearnerConfig(kind="linear"), env.observation_size, env.action_size, env.action_low, env.action_high
+    )
     # A non-trivial linear policy (small random gains): the timing does not depend on it.
     k_w, k_roll = jax.random.split(jax.random.PRNGKey(a["seed"]))
     params = learner.init(k_w).params
     params = {**params, "W": 0.1 * jax.random.normal(k_w, params["W"].shape)}
     compiled, compile_s = C.timed_compile(rollout, env, learner.act, params, k_roll, 1)
     seconds, n, traj = _timing(lambda: compiled(params, k_roll), a["reps"], a["budget"])
-    np.savez(a["data"], obs=np.asarray(traj.obs[0]), action=np.asarray(traj.actions[0]),
-             next_obs=np.asarray(traj.next_obs[0]))
-    return {"learner_rollout_compile_s": compile_s, "learner_rollout_s": seconds,
-            "learner_rollout_n": n, "learner_return": float(traj.returns[0]),
-            "horizon": env.horizon, "peak_rss_mb": C.peak_rss_mb()}
+    np.savez(
+        a["data"],
+        obs=np.asarray(traj.obs[0]),
+        action=np.asarray(traj.actions[0]),
+        next_obs=np.asarray(traj.next_obs[0]),
+    )
+    return {
+        "learner_rollout_compile_s": compile_s,
+        "learner_rollout_s": seconds,
+        "learner_rollout_n": n,
+        "learner_return": float(traj.returns[0]),
+        "horizon": env.horizon,
+        "peak_rss_mb": C.peak_rss_mb(),
+    }
 
 
 def previous_planner(planner):
     """The planner before warm starts: labels from scratch with the controller's CEM, and PETS's
     initial variance around MPC's shifted solution (the ``pets``/``paper`` presets are this)."""
-    return dataclasses.replace(planner, warm_start_variance=1.0, label_start="scratch",
-                               label_cem=None)
+    return dataclasses.replace(planner, warm_start_variance=1.0, label_start="scratch", label_cem=None)
 
 
 VARIANTS = ("preset", "previous")
@@ -101,9 +109,18 @@ def _run_config(a, env):
     ensemble = dataclasses.replace(preset.ensemble, precision=a["precision"])
     planner = preset.planner if a.get("variant", "preset") == "preset" else previous_planner(preset.planner)
     overrides = (("horizon", a["horizon"]),) if a["horizon"] else ()
-    return make_config(env=a["task"], preset=a["preset"], algo="fit", learner="linear",
-                       iterations=a["iterations"], ensemble=ensemble, planner=planner,
-                       eval_every=0, eval_supervisor_every=0, env_overrides=overrides)
+    return make_config(
+        env=a["task"],
+        preset=a["preset"],
+        algo="fit",
+        learner="linear",
+        iterations=a["iterations"],
+        ensemble=ensemble,
+        planner=planner,
+        eval_every=0,
+        eval_supervisor_every=0,
+        env_overrides=overrides,
+    )
 
 
 def child_case(a):
@@ -128,8 +145,7 @@ def child_case(a):
 
     # 2. PETS rollout: MPC at every step, serially
     c_mpc, out["mpc_episode_compile_s"] = C.timed_compile(sup.planner.mpc_episode, model, k_mpc)
-    out["mpc_episode_s"], out["mpc_episode_n"], traj = _timing(
-        lambda: c_mpc(model, k_mpc), reps, budget)
+    out["mpc_episode_s"], out["mpc_episode_n"], traj = _timing(lambda: c_mpc(model, k_mpc), reps, budget)
     out["mpc_return"] = float(traj.returns)
 
     # 3. FIT's labelling of the learner episode's visited states, one batched call, started as
@@ -138,22 +154,21 @@ def child_case(a):
     states, actions = jnp.asarray(data["obs"])[None], jnp.asarray(data["action"])[None]
     keys = jax.random.split(k_rel, states.shape[1])[None]
     out["relabel_states"] = int(states.shape[1])
-    c_rel, out["relabel_compile_s"] = C.timed_compile(sup.planner.label_trajectories, model, states,
-                                                      actions, keys)
-    out["relabel_s"], out["relabel_n"], _ = _timing(lambda: c_rel(model, states, actions, keys),
-                                                    reps, budget)
+    c_rel, out["relabel_compile_s"] = C.timed_compile(sup.planner.label_trajectories, model, states, actions, keys)
+    out["relabel_s"], out["relabel_n"], _ = _timing(lambda: c_rel(model, states, actions, keys), reps, budget)
     states = states[0]
     init_mean = sup.planner.initial_mean
-    c_plan, out["plan_compile_s"] = C.timed_compile(sup.planner.plan, model, states[0], k_plan,
-                                                    init_mean)
+    c_plan, out["plan_compile_s"] = C.timed_compile(sup.planner.plan, model, states[0], k_plan, init_mean)
     out["plan_s"], out["plan_n"], (_, info) = _timing(
-        lambda: c_plan(model, states[0], k_plan, init_mean), max(reps, 5), budget)
+        lambda: c_plan(model, states[0], k_plan, init_mean), max(reps, 5), budget
+    )
     out["plan_cem_iterations"] = int(info.iterations)
 
     # the model fit of an iteration (FIT and PETS alike)
     c_train, _ = C.timed_compile(sup.ensemble.train, fit_state.ensemble, fit_state.transitions, k_plan)
     out["model_train_s"], _, _ = _timing(
-        lambda: c_train(fit_state.ensemble, fit_state.transitions, k_plan), reps, budget)
+        lambda: c_train(fit_state.ensemble, fit_state.transitions, k_plan), reps, budget
+    )
 
     # 4. whole iterations
     c_fit, out["fit_step_compile_s"] = C.timed_compile(jax.jit(fit_step), fit_state)
@@ -163,9 +178,13 @@ def child_case(a):
     capacity = (1 + cfg.iterations) * env.horizon
     if fit_state.transitions.data["obs"].shape[0] == capacity:
         # Same supervisor start as PETS's own init (one random rollout, first fit): reuse it.
-        pets_state = PetsState(key=fit_state.key, iteration=jnp.zeros((), jnp.int32),
-                               ensemble=fit_state.ensemble, transitions=fit_state.transitions,
-                               eval_key=fit_state.eval_key)
+        pets_state = PetsState(
+            key=fit_state.key,
+            iteration=jnp.zeros((), jnp.int32),
+            ensemble=fit_state.ensemble,
+            transitions=fit_state.transitions,
+            eval_key=fit_state.eval_key,
+        )
     else:
         pets_state = jax.jit(pets_init)(key)
     c_pets, out["pets_step_compile_s"] = C.timed_compile(jax.jit(pets_step), pets_state)
@@ -201,8 +220,17 @@ def child_scaling(a):
         model = sup.ensemble.dynamics_model(state)
         c, compile_s = C.timed_compile(sup.planner.relabel, model, states, key)
         seconds, reps, _ = _timing(lambda: c(model, states, key), a["reps"], a["budget"])
-        rows.append({"study": kind, "states": n, "chunk": chunk, "compile_s": compile_s,
-                     "relabel_s": seconds, "per_state_ms": 1e3 * seconds / n, "reps": reps})
+        rows.append(
+            {
+                "study": kind,
+                "states": n,
+                "chunk": chunk,
+                "compile_s": compile_s,
+                "relabel_s": seconds,
+                "per_state_ms": 1e3 * seconds / n,
+                "reps": reps,
+            }
+        )
         print(rows[-1], flush=True)
 
     for n in a["scaling_states"]:
@@ -214,39 +242,52 @@ def child_scaling(a):
 
 
 def child_devices(a):
-    """Relabel of the episode's states: unsharded vs ``sharded_relabel`` on 1 and N devices."""
-    from fitjax.algorithms.sharding import make_mesh, sharded_relabel
+    """Relabel of the episode's states: unsharded vs ``make_sharded_relabel`` on 1 and N devices."""
+    from fitjax.algorithms.sharding import make_mesh, make_sharded_relabel
 
     _, sup, state, obs = _trained_supervisor(a)
-    obs = jnp.tile(obs, (-(-a["devices_states"] // obs.shape[0]), 1))[:a["devices_states"]]
+    obs = jnp.tile(obs, (-(-a["devices_states"] // obs.shape[0]), 1))[: a["devices_states"]]
     chunk = get_preset(a["preset"], a["task"]).planner.relabel_chunk
     model = sup.ensemble.dynamics_model(state)
     key = jax.random.PRNGKey(11)
     n_dev = jax.device_count()
     rows = []
     ref = None
-    variants = [("unsharded relabel", None), ("sharded, 1 device", make_mesh("states", jax.devices()[:1])),
-                (f"sharded, {n_dev} devices", make_mesh("states"))]
+    variants = [
+        ("unsharded relabel", None),
+        ("sharded, 1 device", make_mesh("states", jax.devices()[:1])),
+        (f"sharded, {n_dev} devices", make_mesh("states")),
+    ]
     for name, mesh in variants:
         if mesh is None:
-            fn = lambda: sup.planner.relabel(model, obs, key)  # noqa: E731
+            fn = lambda: sup.planner.relabel(model, obs, key)
         else:
-            fn = lambda mesh=mesh: sharded_relabel(sup.planner, model, obs, key, mesh=mesh, chunk=chunk)  # noqa: E731
+            relabel = make_sharded_relabel(sup.planner, mesh=mesh, chunk=chunk)
+            fn = lambda relabel=relabel: relabel(model, obs, key)
         t0 = time.perf_counter()
         first = np.asarray(jax.block_until_ready(fn()))
         first_s = time.perf_counter() - t0
         seconds, reps, _ = _timing(fn, a["reps"], a["budget"])
         ref = first if ref is None else ref
-        rows.append({"study": "devices", "variant": name, "devices": 1 if mesh is None else mesh.size,
-                     "states": int(obs.shape[0]), "chunk": chunk, "compile_s": first_s - seconds,
-                     "relabel_s": seconds, "per_state_ms": 1e3 * seconds / obs.shape[0], "reps": reps,
-                     "max_abs_diff_vs_unsharded": float(np.max(np.abs(first - ref)))})
+        rows.append(
+            {
+                "study": "devices",
+                "variant": name,
+                "devices": 1 if mesh is None else mesh.size,
+                "states": int(obs.shape[0]),
+                "chunk": chunk,
+                "compile_s": first_s - seconds,
+                "relabel_s": seconds,
+                "per_state_ms": 1e3 * seconds / obs.shape[0],
+                "reps": reps,
+                "max_abs_diff_vs_unsharded": float(np.max(np.abs(first - ref))),
+            }
+        )
         print(rows[-1], flush=True)
     return {"rows": rows, "peak_rss_mb": C.peak_rss_mb(), "device_count": n_dev}
 
 
-CHILDREN = {"learner": child_learner, "case": child_case, "scaling": child_scaling,
-            "devices": child_devices}
+CHILDREN = {"learner": child_learner, "case": child_case, "scaling": child_scaling, "devices": child_devices}
 
 
 def child_main(spec: str):
@@ -275,18 +316,22 @@ def _chart(rows, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    parts = [("learner_rollout_s", "learner rollout"), ("mpc_episode_s", "PETS rollout (MPC)"),
-             ("relabel_s", "FIT relabel (batched)"), ("fit_step_s", "FIT iteration"),
-             ("pets_step_s", "PETS iteration")]
+    parts = [
+        ("learner_rollout_s", "learner rollout"),
+        ("mpc_episode_s", "PETS rollout (MPC)"),
+        ("relabel_s", "FIT relabel (batched)"),
+        ("fit_step_s", "FIT iteration"),
+        ("pets_step_s", "PETS iteration"),
+    ]
     short = {"float32": "f32", "bfloat16": "bf16"}
-    labels = [f"{r['task']}\n{r['preset']} {r.get('variant', '')}\n{short.get(r['precision'], r['precision'])}"
-              for r in rows]
+    labels = [
+        f"{r['task']}\n{r['preset']} {r.get('variant', '')}\n{short.get(r['precision'], r['precision'])}" for r in rows
+    ]
     x = np.arange(len(rows))
     width = 0.8 / len(parts)
     fig, ax = plt.subplots(figsize=(max(6, 1.1 * len(rows) + 2), 4.5))
     for i, (k, name) in enumerate(parts):
-        ax.bar(x + (i - len(parts) / 2 + 0.5) * width, [max(float(r[k]), 1e-6) for r in rows], width,
-               label=name)
+        ax.bar(x + (i - len(parts) / 2 + 0.5) * width, [max(float(r[k]), 1e-6) for r in rows], width, label=name)
     ax.set_yscale("log")
     ax.set_ylabel("seconds (steady state, median)")
     ax.set_xticks(x, labels, fontsize=8)
@@ -298,39 +343,98 @@ def _chart(rows, path):
 
 
 CASE_COLUMNS = [
-    "task", "preset", "variant", "precision", "horizon", "learner_rollout_s", "mpc_episode_s", "relabel_states",
-    "relabel_s", "plan_s", "plan_cem_iterations", "relabel_per_state_s", "plan_per_state_s",
-    "relabel_over_plan_per_state", "fit_step_s", "pets_step_s", "pets_over_learner_rollout",
-    "pets_iter_over_fit_iter", "mpc_over_relabel", "learner_rollout_compile_s", "mpc_episode_compile_s",
-    "relabel_compile_s", "plan_compile_s", "fit_step_compile_s", "pets_step_compile_s",
-    "fit_init_compile_s", "learner_return", "mpc_return", "peak_rss_mb", "learner_rollout_n",
-    "mpc_episode_n", "relabel_n", "plan_n", "fit_step_n", "pets_step_n", "reps", "budget_s",
-    "compile_cache", "case_wall_s", "model_train_s", "label_start", "warm_start_variance",
-    "label_cem_iterations", "label_cem_population", "cem_iterations", "cem_population",
+    "task",
+    "preset",
+    "variant",
+    "precision",
+    "horizon",
+    "learner_rollout_s",
+    "mpc_episode_s",
+    "relabel_states",
+    "relabel_s",
+    "plan_s",
+    "plan_cem_iterations",
+    "relabel_per_state_s",
+    "plan_per_state_s",
+    "relabel_over_plan_per_state",
+    "fit_step_s",
+    "pets_step_s",
+    "pets_over_learner_rollout",
+    "pets_iter_over_fit_iter",
+    "mpc_over_relabel",
+    "learner_rollout_compile_s",
+    "mpc_episode_compile_s",
+    "relabel_compile_s",
+    "plan_compile_s",
+    "fit_step_compile_s",
+    "pets_step_compile_s",
+    "fit_init_compile_s",
+    "learner_return",
+    "mpc_return",
+    "peak_rss_mb",
+    "learner_rollout_n",
+    "mpc_episode_n",
+    "relabel_n",
+    "plan_n",
+    "fit_step_n",
+    "pets_step_n",
+    "reps",
+    "budget_s",
+    "compile_cache",
+    "case_wall_s",
+    "model_train_s",
+    "label_start",
+    "warm_start_variance",
+    "label_cem_iterations",
+    "label_cem_population",
+    "cem_iterations",
+    "cem_population",
 ]
-MACHINE_COLUMNS = ["machine", "backend", "jax", "jaxlib", "mujoco", "mujoco_mjx", "fitjax", "python",
-                   "xla_flags", "load_avg_1m", "date"]
+MACHINE_COLUMNS = [
+    "machine",
+    "backend",
+    "jax",
+    "jaxlib",
+    "mujoco",
+    "mujoco_mjx",
+    "fitjax",
+    "python",
+    "xla_flags",
+    "load_avg_1m",
+    "date",
+]
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--quick", action="store_true",
-                        help="tiny harness check: cartpole, smoke preset, float32, horizon 10, 1 rep, "
-                             "persistent compilation cache on")
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="tiny harness check: cartpole, smoke preset, float32, horizon 10, 1 rep, persistent compilation cache on",
+    )
     parser.add_argument("--tasks", default=",".join(envs.names()))
     parser.add_argument("--presets", default="smoke,cpu", help=f"comma list of {PRESETS}")
     parser.add_argument("--precisions", default=",".join(PRECISIONS))
-    parser.add_argument("--variants", default=",".join(VARIANTS),
-                        help="preset: the preset's planner; previous: the same without warm starts "
-                             "(labels from scratch with the controller's CEM, PETS's variance)")
+    parser.add_argument(
+        "--variants",
+        default=",".join(VARIANTS),
+        help="preset: the preset's planner; previous: the same without warm starts "
+        "(labels from scratch with the controller's CEM, PETS's variance)",
+    )
     parser.add_argument("--horizon", type=int, default=0, help="env horizon override (0: task default)")
-    parser.add_argument("--iterations", type=int, default=5,
-                        help="RunConfig.iterations (sets buffer capacities of the FIT/PETS states)")
+    parser.add_argument(
+        "--iterations", type=int, default=5, help="RunConfig.iterations (sets buffer capacities of the FIT/PETS states)"
+    )
     parser.add_argument("--reps", type=int, default=3, help="max warm calls per measurement (median)")
-    parser.add_argument("--budget", type=float, default=30.0,
-                        help="stop repeating a measurement once its warm calls took this many seconds")
-    parser.add_argument("--devices", type=int, default=2,
-                        help="forced host device count of the sharded-relabel case (0: skip)")
+    parser.add_argument(
+        "--budget",
+        type=float,
+        default=30.0,
+        help="stop repeating a measurement once its warm calls took this many seconds",
+    )
+    parser.add_argument(
+        "--devices", type=int, default=2, help="forced host device count of the sharded-relabel case (0: skip)"
+    )
     parser.add_argument("--devices-states", type=int, default=32, help="states of the --devices case")
     parser.add_argument("--scaling-task", default="reacher")
     parser.add_argument("--scaling-preset", default="cpu")
@@ -338,9 +442,12 @@ def main(argv=None):
     parser.add_argument("--scaling-chunks", default="1,4,16,64")
     parser.add_argument("--chunk-states", type=int, default=64, help="states of the chunk-size study")
     parser.add_argument("--no-scaling", action="store_true")
-    parser.add_argument("--cache", action=argparse.BooleanOptionalAction, default=None,
-                        help="persistent compilation cache in the children (default: off, so compile "
-                             "times are cold; on with --quick)")
+    parser.add_argument(
+        "--cache",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="persistent compilation cache in the children (default: off, so compile times are cold; on with --quick)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out-dir", default=C.RESULTS)
     parser.add_argument("--child", help=argparse.SUPPRESS)
@@ -365,8 +472,14 @@ def main(argv=None):
     C.check_choices(precisions, PRECISIONS, "precision")
     os.makedirs(args.out_dir, exist_ok=True)
     info = C.machine_info()
-    base = {"horizon": args.horizon, "reps": args.reps, "budget": args.budget, "seed": args.seed,
-            "iterations": args.iterations, "cache": cache}
+    base = {
+        "horizon": args.horizon,
+        "reps": args.reps,
+        "budget": args.budget,
+        "seed": args.seed,
+        "iterations": args.iterations,
+        "cache": cache,
+    }
     t_start = time.perf_counter()
 
     rows, study_rows = [], []
@@ -376,8 +489,10 @@ def main(argv=None):
             data_files[task] = os.path.join(work, f"{task}.npz")
             print(f"[learner rollout] {task}", flush=True)
             learner = _spawn({**base, "kind": "learner", "task": task, "data": data_files[task]})
-            print(f"  {learner['learner_rollout_s']:.4f} s (compile {learner['learner_rollout_compile_s']:.1f} s)",
-                  flush=True)
+            print(
+                f"  {learner['learner_rollout_s']:.4f} s (compile {learner['learner_rollout_compile_s']:.1f} s)",
+                flush=True,
+            )
             if task not in tasks:
                 continue
             for preset in presets:
@@ -388,22 +503,38 @@ def main(argv=None):
                     pcfg = planner if variant == "preset" else previous_planner(planner)
                     for precision in precisions:
                         print(f"[case] {task} {preset} {variant} {precision}", flush=True)
-                        r = _spawn({**base, "kind": "case", "task": task, "preset": preset,
-                                    "variant": variant, "precision": precision,
-                                    "data": data_files[task]})
-                        r.update(task=task, preset=preset, variant=variant, precision=precision,
-                                 horizon=learner["horizon"],
-                                 learner_rollout_s=learner["learner_rollout_s"],
-                                 learner_rollout_n=learner["learner_rollout_n"],
-                                 learner_rollout_compile_s=learner["learner_rollout_compile_s"],
-                                 learner_return=learner["learner_return"],
-                                 reps=args.reps, budget_s=args.budget, compile_cache=bool(cache),
-                                 case_wall_s=r["wall_s"], label_start=pcfg.label_start,
-                                 warm_start_variance=pcfg.warm_start_variance,
-                                 label_cem_iterations=pcfg.labels.iterations,
-                                 label_cem_population=pcfg.labels.population,
-                                 cem_iterations=pcfg.cem.iterations,
-                                 cem_population=pcfg.cem.population)
+                        r = _spawn(
+                            {
+                                **base,
+                                "kind": "case",
+                                "task": task,
+                                "preset": preset,
+                                "variant": variant,
+                                "precision": precision,
+                                "data": data_files[task],
+                            }
+                        )
+                        r.update(
+                            task=task,
+                            preset=preset,
+                            variant=variant,
+                            precision=precision,
+                            horizon=learner["horizon"],
+                            learner_rollout_s=learner["learner_rollout_s"],
+                            learner_rollout_n=learner["learner_rollout_n"],
+                            learner_rollout_compile_s=learner["learner_rollout_compile_s"],
+                            learner_return=learner["learner_return"],
+                            reps=args.reps,
+                            budget_s=args.budget,
+                            compile_cache=bool(cache),
+                            case_wall_s=r["wall_s"],
+                            label_start=pcfg.label_start,
+                            warm_start_variance=pcfg.warm_start_variance,
+                            label_cem_iterations=pcfg.labels.iterations,
+                            label_cem_population=pcfg.labels.population,
+                            cem_iterations=pcfg.cem.iterations,
+                            cem_population=pcfg.cem.population,
+                        )
                         r["relabel_per_state_s"] = r["relabel_s"] / r["relabel_states"]
                         r["plan_per_state_s"] = r["plan_s"]
                         r["relabel_over_plan_per_state"] = _ratio(r["relabel_per_state_s"], r["plan_s"])
@@ -412,17 +543,25 @@ def main(argv=None):
                         r["mpc_over_relabel"] = _ratio(r["mpc_episode_s"], r["relabel_s"])
                         r.update({k: r["machine_info"][k] for k in MACHINE_COLUMNS})
                         rows.append(r)
-                        print("  " + ", ".join(f"{k}={C.fmt(r[k])}" for k in CASE_COLUMNS[5:20]),
-                              flush=True)
+                        print("  " + ", ".join(f"{k}={C.fmt(r[k])}" for k in CASE_COLUMNS[5:20]), flush=True)
 
-        scaling_spec = {**base, "task": args.scaling_task, "preset": args.scaling_preset,
-                        "data": data_files.get(args.scaling_task)}
+        scaling_spec = {
+            **base,
+            "task": args.scaling_task,
+            "preset": args.scaling_preset,
+            "data": data_files.get(args.scaling_task),
+        }
         if not args.no_scaling:
             print(f"[scaling] relabel, {args.scaling_task} {args.scaling_preset}", flush=True)
-            s = _spawn({**scaling_spec, "kind": "scaling",
-                        "scaling_states": [int(x) for x in args.scaling_states.split(",")],
-                        "scaling_chunks": [int(x) for x in args.scaling_chunks.split(",")],
-                        "chunk_states": args.chunk_states})
+            s = _spawn(
+                {
+                    **scaling_spec,
+                    "kind": "scaling",
+                    "scaling_states": [int(x) for x in args.scaling_states.split(",")],
+                    "scaling_chunks": [int(x) for x in args.scaling_chunks.split(",")],
+                    "chunk_states": args.chunk_states,
+                }
+            )
             study_rows += [{**row, "peak_rss_mb": s["peak_rss_mb"]} for row in s["rows"]]
         if args.devices:
             print(f"[devices] sharded relabel on {args.devices} forced host devices", flush=True)
@@ -430,14 +569,31 @@ def main(argv=None):
             d = _spawn({**scaling_spec, "kind": "devices", "devices_states": args.devices_states}, env=env)
             study_rows += [{**row, "peak_rss_mb": d["peak_rss_mb"]} for row in d["rows"]]
     for row in study_rows:
-        row.update(task=args.scaling_task, preset=args.scaling_preset, precision="float32",
-                   **{k: info[k] for k in MACHINE_COLUMNS})
+        row.update(
+            task=args.scaling_task,
+            preset=args.scaling_preset,
+            precision="float32",
+            **{k: info[k] for k in MACHINE_COLUMNS},
+        )
 
     # ------------------------------------------------------------------ output
     C.write_csv(os.path.join(args.out_dir, "rollout_vs_relabel.csv"), rows, CASE_COLUMNS + MACHINE_COLUMNS)
-    study_cols = ["study", "task", "preset", "precision", "variant", "devices", "states", "chunk",
-                  "compile_s", "relabel_s", "per_state_ms", "reps", "max_abs_diff_vs_unsharded",
-                  "peak_rss_mb"] + MACHINE_COLUMNS
+    study_cols = [
+        "study",
+        "task",
+        "preset",
+        "precision",
+        "variant",
+        "devices",
+        "states",
+        "chunk",
+        "compile_s",
+        "relabel_s",
+        "per_state_ms",
+        "reps",
+        "max_abs_diff_vs_unsharded",
+        "peak_rss_mb",
+    ] + MACHINE_COLUMNS
     if study_rows:
         C.write_csv(os.path.join(args.out_dir, "rollout_vs_relabel_scaling.csv"), study_rows, study_cols)
     if rows:
@@ -461,46 +617,99 @@ def main(argv=None):
         "## Steady state (seconds)",
         "",
     ]
-    lines += C.md_table(rows, [
-        ("task", "task"), ("preset", "preset"), ("variant", "planner"), ("precision", "precision"),
-        ("horizon", "H"),
-        ("learner_rollout_s", "learner rollout"), ("mpc_episode_s", "PETS rollout"),
-        ("relabel_s", "FIT relabel (H states)"), ("fit_step_s", "FIT iteration"),
-        ("pets_step_s", "PETS iteration"), ("pets_over_learner_rollout", "PETS / learner rollout"),
-        ("pets_iter_over_fit_iter", "PETS iter / FIT iter"), ("mpc_over_relabel", "PETS rollout / relabel"),
-    ])
+    lines += C.md_table(
+        rows,
+        [
+            ("task", "task"),
+            ("preset", "preset"),
+            ("variant", "planner"),
+            ("precision", "precision"),
+            ("horizon", "H"),
+            ("learner_rollout_s", "learner rollout"),
+            ("mpc_episode_s", "PETS rollout"),
+            ("relabel_s", "FIT relabel (H states)"),
+            ("fit_step_s", "FIT iteration"),
+            ("pets_step_s", "PETS iteration"),
+            ("pets_over_learner_rollout", "PETS / learner rollout"),
+            ("pets_iter_over_fit_iter", "PETS iter / FIT iter"),
+            ("mpc_over_relabel", "PETS rollout / relabel"),
+        ],
+    )
     lines += ["", "## Per state and memory", ""]
-    lines += C.md_table(rows, [
-        ("task", "task"), ("preset", "preset"), ("variant", "planner"), ("precision", "precision"),
-        ("label_start", "labels from"), ("warm_start_variance", "warm variance x"),
-        ("label_cem_iterations", "label CEM it"), ("label_cem_population", "label population"),
-        ("relabel_per_state_s", "relabel s/state"), ("model_train_s", "model fit s"), ("plan_per_state_s", "single plan s/state"),
-        ("relabel_over_plan_per_state", "relabel / plan per state"), ("plan_cem_iterations", "CEM its run"),
-        ("mpc_return", "MPC return"), ("learner_return", "learner return"), ("peak_rss_mb", "peak RSS MiB"),
-    ])
+    lines += C.md_table(
+        rows,
+        [
+            ("task", "task"),
+            ("preset", "preset"),
+            ("variant", "planner"),
+            ("precision", "precision"),
+            ("label_start", "labels from"),
+            ("warm_start_variance", "warm variance x"),
+            ("label_cem_iterations", "label CEM it"),
+            ("label_cem_population", "label population"),
+            ("relabel_per_state_s", "relabel s/state"),
+            ("model_train_s", "model fit s"),
+            ("plan_per_state_s", "single plan s/state"),
+            ("relabel_over_plan_per_state", "relabel / plan per state"),
+            ("plan_cem_iterations", "CEM its run"),
+            ("mpc_return", "MPC return"),
+            ("learner_return", "learner return"),
+            ("peak_rss_mb", "peak RSS MiB"),
+        ],
+    )
     lines += ["", "## Compile (seconds, cold unless the cache is on)", ""]
-    lines += C.md_table(rows, [
-        ("task", "task"), ("preset", "preset"), ("variant", "planner"), ("precision", "precision"),
-        ("learner_rollout_compile_s", "learner rollout"), ("mpc_episode_compile_s", "PETS rollout"),
-        ("relabel_compile_s", "relabel"), ("plan_compile_s", "plan"), ("fit_step_compile_s", "FIT step"),
-        ("pets_step_compile_s", "PETS step"),
-    ])
+    lines += C.md_table(
+        rows,
+        [
+            ("task", "task"),
+            ("preset", "preset"),
+            ("variant", "planner"),
+            ("precision", "precision"),
+            ("learner_rollout_compile_s", "learner rollout"),
+            ("mpc_episode_compile_s", "PETS rollout"),
+            ("relabel_compile_s", "relabel"),
+            ("plan_compile_s", "plan"),
+            ("fit_step_compile_s", "FIT step"),
+            ("pets_step_compile_s", "PETS step"),
+        ],
+    )
     scaling = [r for r in study_rows if r["study"] in ("states", "chunk")]
     if scaling:
         lines += ["", f"## Relabel scaling ({args.scaling_task}, {args.scaling_preset}, float32)", ""]
-        lines += C.md_table(scaling, [("study", "study"), ("states", "states"), ("chunk", "chunk"),
-                                      ("relabel_s", "relabel s"), ("per_state_ms", "ms/state"),
-                                      ("compile_s", "compile s")])
+        lines += C.md_table(
+            scaling,
+            [
+                ("study", "study"),
+                ("states", "states"),
+                ("chunk", "chunk"),
+                ("relabel_s", "relabel s"),
+                ("per_state_ms", "ms/state"),
+                ("compile_s", "compile s"),
+            ],
+        )
     dev = [r for r in study_rows if r["study"] == "devices"]
     if dev:
-        lines += ["", f"## Sharded relabel (`fitjax.algorithms.sharding.sharded_relabel`), "
-                      f"`--xla_force_host_platform_device_count={args.devices}` in a subprocess", "",
-                  "Forced host devices share the same CPU cores, so this checks the mechanism and "
-                  "its overhead, not a speed-up.", ""]
-        lines += C.md_table(dev, [("variant", "variant"), ("states", "states"), ("chunk", "chunk"),
-                                  ("relabel_s", "relabel s"), ("per_state_ms", "ms/state"),
-                                  ("compile_s", "compile s (approx.)"),
-                                  ("max_abs_diff_vs_unsharded", "max |Δa| vs unsharded")])
+        lines += [
+            "",
+            f"## Sharded relabel (`fitjax.algorithms.sharding.make_sharded_relabel`), "
+            f"`--xla_force_host_platform_device_count={args.devices}` in a subprocess",
+            "",
+            "Forced host devices share the same CPU cores, so this checks the mechanism and "
+            "its overhead, not a speed-up.",
+            "",
+        ]
+        lines += C.md_table(
+            dev,
+            [
+                ("variant", "variant"),
+                ("states", "states"),
+                ("chunk", "chunk"),
+                ("relabel_s", "relabel s"),
+                ("per_state_ms", "ms/state"),
+                ("compile_s", "compile s (approx.)"),
+                ("max_abs_diff_vs_unsharded", "max |Δa| vs unsharded"),
+            ],
+        )
     C.write_markdown(os.path.join(args.out_dir, "rollout_vs_relabel.md"), lines)
     print("\n".join(lines))
 

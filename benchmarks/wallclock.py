@@ -27,7 +27,6 @@ import numpy as np
 
 from fitjax.runs import read_metrics
 
-
 TOLERANCES = (0.05, 0.16)
 
 
@@ -40,19 +39,23 @@ def curve(run_dir: str, key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     at = [i for i, r in enumerate(rows) if r.get(key) is not None]
     if not at:
         raise ValueError(f"{run_dir!r} has no {key!r} evaluations")
-    return (np.asarray([rows[i]["iteration"] for i in at]), seconds[at],
-            np.asarray([float(rows[i][key]) for i in at]))
+    return (np.asarray([rows[i]["iteration"] for i in at]), seconds[at], np.asarray([float(rows[i][key]) for i in at]))
 
 
 def mean_curve(runs: list[str], key: str) -> dict:
     """Mean over runs at the evaluated iterations they share (seconds and returns)."""
     curves = [curve(r, key) for r in runs]
     common = sorted(set.intersection(*(set(c[0].tolist()) for c in curves)))
-    pick = lambda c, j: np.asarray([c[j][list(c[0]).index(i)] for i in common])  # noqa: E731
+    pick = lambda c, j: np.asarray([c[j][list(c[0]).index(i)] for i in common])
     seconds = np.stack([pick(c, 1) for c in curves])
     returns = np.stack([pick(c, 2) for c in curves])
-    return {"iterations": common, "seconds": seconds.mean(0), "return": returns.mean(0),
-            "return_std": returns.std(0), "runs": len(runs)}
+    return {
+        "iterations": common,
+        "seconds": seconds.mean(0),
+        "return": returns.mean(0),
+        "return_std": returns.std(0),
+        "runs": len(runs),
+    }
 
 
 def time_to(c: dict, target: float) -> float | None:
@@ -68,15 +71,20 @@ def compare(fit_runs: list[str], pets_runs: list[str]) -> dict:
     for tol in TOLERANCES:  # "within x% of the target", as the paper's "within 16% of PETS"
         level = target - tol * abs(target)
         a, b = time_to(fit, level), time_to(pets, level)
-        near[f"{tol:g}"] = {"return": level, "fit_seconds": a, "pets_seconds": b,
-                            "fit_over_pets": (a / b) if a and b else None}
+        near[f"{tol:g}"] = {
+            "return": level,
+            "fit_seconds": a,
+            "pets_seconds": b,
+            "fit_over_pets": (a / b) if a and b else None,
+        }
     return {
         "fit": {k: np.asarray(v).tolist() for k, v in fit.items()},
         "pets": {k: np.asarray(v).tolist() for k, v in pets.items()},
         "fit_runs": [os.path.relpath(r) for r in fit_runs],
         "pets_runs": [os.path.relpath(r) for r in pets_runs],
         "target_return": target,
-        "fit_seconds_to_target": t_fit, "pets_seconds_to_target": t_pets,
+        "fit_seconds_to_target": t_fit,
+        "pets_seconds_to_target": t_pets,
         "fit_over_pets_time_to_target": (t_fit / t_pets) if t_fit and t_pets else None,
         "fit_total_seconds": float(fit["seconds"][-1]),
         "pets_total_seconds": float(pets["seconds"][-1]),
@@ -93,13 +101,11 @@ def plot(result: dict, path: str, title: str) -> None:
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     for name, label, style in (("fit", "FIT learner", "-"), ("pets", "PETS", ":")):
         c = result[name]
-        s, r, sd = (np.asarray(c[k]) / (60 if k == "seconds" else 1)
-                    for k in ("seconds", "return", "return_std"))
+        s, r, sd = (np.asarray(c[k]) / (60 if k == "seconds" else 1) for k in ("seconds", "return", "return_std"))
         ax.plot(s, r, style, marker=".", label=f"{label} ({c['runs']} run{'s' * (c['runs'] > 1)})")
         if c["runs"] > 1:
             ax.fill_between(s, r - sd, r + sd, alpha=0.2)
-    ax.axhline(result["target_return"], color="gray", lw=0.8, ls="--",
-               label=f"target {result['target_return']:.1f}")
+    ax.axhline(result["target_return"], color="gray", lw=0.8, ls="--", label=f"target {result['target_return']:.1f}")
     everything = np.concatenate([result["fit"]["return"], result["pets"]["return"]])
     lo = np.percentile(everything, 5)
     ax.set_ylim(min(lo, result["target_return"]) - 10, max(everything.max(), result["target_return"]) + 5)
@@ -130,13 +136,16 @@ def main(argv=None) -> int:
         json.dump(result, f, indent=2)
     plot(result, os.path.join(args.out, "wallclock.png"), args.title)
     ratio = result["fit_over_pets_time_to_target"]
-    print(f"target {result['target_return']:.1f}: FIT {result['fit_seconds_to_target']} s, PETS "
-          f"{result['pets_seconds_to_target']} s"
-          + (f", FIT / PETS = {ratio:.2f}" if ratio is not None else ""))
+    print(
+        f"target {result['target_return']:.1f}: FIT {result['fit_seconds_to_target']} s, PETS "
+        f"{result['pets_seconds_to_target']} s" + (f", FIT / PETS = {ratio:.2f}" if ratio is not None else "")
+    )
     for tol, w in result["within"].items():
-        print(f"within {float(tol):.0%} ({w['return']:.1f}): FIT {w['fit_seconds']} s, PETS "
-              f"{w['pets_seconds']} s" + (f", FIT / PETS = {w['fit_over_pets']:.2f}"
-                                          if w["fit_over_pets"] is not None else ""))
+        print(
+            f"within {float(tol):.0%} ({w['return']:.1f}): FIT {w['fit_seconds']} s, PETS "
+            f"{w['pets_seconds']} s"
+            + (f", FIT / PETS = {w['fit_over_pets']:.2f}" if w["fit_over_pets"] is not None else "")
+        )
     return 0
 
 

@@ -34,13 +34,13 @@ import jax.numpy as jnp
 import numpy as np
 
 import fitjax
-from fitjax.algorithms import evaluation
 from fitjax import runs
-from fitjax.supervisor.cem import cem_minimize
-from fitjax.learners import make_learner
-from fitjax.supervisor.planner import learner_warm_starts, make_planner
+from fitjax.algorithms import evaluation
 from fitjax.core.rollout import Trajectory, episode_from
+from fitjax.learners import make_learner
 from fitjax.supervisor import make_supervisor, row_keys
+from fitjax.supervisor.cem import cem_minimize
+from fitjax.supervisor.planner import learner_warm_starts, make_planner
 
 REFERENCE_ITERATIONS = 10
 JUDGE_PARTICLES = 20
@@ -72,8 +72,12 @@ def _with_labels(planner_cfg, start, factor, iterations, population):
     cem = planner_cfg.cem
     if population is not None:
         cem = dataclasses.replace(cem, population=population, elites=max(1, population // 10))
-    return dataclasses.replace(planner_cfg, label_start=start, warm_start_variance=factor,
-                               label_cem=dataclasses.replace(cem, iterations=iterations))
+    return dataclasses.replace(
+        planner_cfg,
+        label_start=start,
+        warm_start_variance=factor,
+        label_cem=dataclasses.replace(cem, iterations=iterations),
+    )
 
 
 def _median_seconds(fn, reps=3):
@@ -94,11 +98,12 @@ def _planned_sequences(env, planner_cfg, model, obs, actions, keys):
     cem = planner_cfg.labels
 
     def solve(o, k, start, warm):
-        cost = lambda samples, ck: planner.score(model, o, samples, ck)  # noqa: E731
+        cost = lambda samples, ck: planner.score(model, o, samples, ck)
         factor = jnp.where(warm, planner_cfg.warm_start_variance, 1.0)
         return cem_minimize(cost, start, var * factor, low, high, k, cem)[0]
 
     if planner_cfg.label_start == "sequential":
+
         def body(solution_warm, inputs):
             solution, warm = solution_warm
             solution = solve(*inputs, solution, warm)
@@ -115,53 +120,62 @@ def _planned_sequences(env, planner_cfg, model, obs, actions, keys):
 def measure_labels(run_dir: str, only: list[str] | None = None, reps: int = 3) -> dict:
     cfg, env, state, iteration = runs.restore_run(run_dir)
     if cfg.algo != "fit":
-        raise ValueError(f"labels needs a FIT run (its learner collects the states); {run_dir!r} "
-                         f"is a {cfg.algo} run")
+        raise ValueError(f"labels needs a FIT run (its learner collects the states); {run_dir!r} is a {cfg.algo} run")
     sup = make_supervisor(env, cfg.ensemble, cfg.planner)
     model = sup.ensemble.dynamics_model(state.ensemble)
-    learner = make_learner(cfg.learner, env.observation_size, env.action_size, env.action_low,
-                           env.action_high)
+    learner = make_learner(cfg.learner, env.observation_size, env.action_size, env.action_low, env.action_high)
     reset = evaluation.reset_keys(state.eval_key, 1)[0]
     traj = jax.jit(lambda p: episode_from(env, learner.act, p, reset, reset))(state.learner.params)
     obs, actions = traj.obs, traj.actions
     n = obs.shape[0]
     keys = row_keys(jax.random.PRNGKey(1234), jnp.arange(n))
-    judge = make_planner(env, dataclasses.replace(cfg.planner, num_particles=JUDGE_PARTICLES,
-                                                  shared_noise=True))
+    judge = make_planner(env, dataclasses.replace(cfg.planner, num_particles=JUDGE_PARTICLES, shared_noise=True))
     judge_keys = jax.random.split(jax.random.PRNGKey(99), n)
     judged = jax.jit(jax.vmap(lambda o, seq, k: judge.score(model, o, seq[None], k)[0]))
 
     reference_cfg = _with_labels(cfg.planner, "scratch", 1.0, REFERENCE_ITERATIONS, None)
     reference = jax.jit(lambda: _planned_sequences(env, reference_cfg, model, obs, actions, keys))()
     reference_cost = judged(obs, reference, judge_keys)
-    out = {"run": os.path.relpath(run_dir), "env": cfg.env, "preset": cfg.preset,
-           "iteration": int(iteration), "states": int(n),
-           "reference": f"CEM from scratch, {REFERENCE_ITERATIONS} iterations",
-           "reference_mean_cost": float(reference_cost.mean()), "settings": []}
+    out = {
+        "run": os.path.relpath(run_dir),
+        "env": cfg.env,
+        "preset": cfg.preset,
+        "iteration": int(iteration),
+        "states": int(n),
+        "reference": f"CEM from scratch, {REFERENCE_ITERATIONS} iterations",
+        "reference_mean_cost": float(reference_cost.mean()),
+        "settings": [],
+    }
     for name, start, factor, iterations, population in LABEL_SETTINGS:
         if only and name not in only:
             continue
         if iterations == 0:
-            sequences = learner_warm_starts(actions, cfg.planner.horizon,
-                                            sup.planner.initial_mean[0])
+            sequences = learner_warm_starts(actions, cfg.planner.horizon, sup.planner.initial_mean[0])
             seconds = 0.0
         else:
             pcfg = _with_labels(cfg.planner, start, factor, iterations, population)
             sequences = jax.jit(lambda c=pcfg: _planned_sequences(env, c, model, obs, actions, keys))()
             planner = make_planner(env, pcfg)
-            seconds = _median_seconds(lambda p=planner: p.label_trajectories(
-                model, obs[None], actions[None], keys[None]), reps)
+            seconds = _median_seconds(
+                lambda p=planner: p.label_trajectories(model, obs[None], actions[None], keys[None]), reps
+            )
         cost = judged(obs, sequences, judge_keys)
-        row = {"setting": name, "label_start": start, "warm_start_variance": factor,
-               "iterations": iterations,
-               "population": population or cfg.planner.cem.population,
-               "cost_vs_reference": float(cost.mean() / reference_cost.mean()),
-               "median_state_cost_ratio": float(jnp.median(cost / reference_cost)),
-               "first_action_distance": float(jnp.mean(jnp.linalg.norm(
-                   sequences[:, 0] - reference[:, 0], axis=-1))),
-               "ms_per_state": 1000 * seconds / n}
-        print(f"{name:>48}: cost {row['cost_vs_reference']:.3f}x reference, action distance "
-              f"{row['first_action_distance']:.3f}, {row['ms_per_state']:.1f} ms/state", flush=True)
+        row = {
+            "setting": name,
+            "label_start": start,
+            "warm_start_variance": factor,
+            "iterations": iterations,
+            "population": population or cfg.planner.cem.population,
+            "cost_vs_reference": float(cost.mean() / reference_cost.mean()),
+            "median_state_cost_ratio": float(jnp.median(cost / reference_cost)),
+            "first_action_distance": float(jnp.mean(jnp.linalg.norm(sequences[:, 0] - reference[:, 0], axis=-1))),
+            "ms_per_state": 1000 * seconds / n,
+        }
+        print(
+            f"{name:>48}: cost {row['cost_vs_reference']:.3f}x reference, action distance "
+            f"{row['first_action_distance']:.3f}, {row['ms_per_state']:.1f} ms/state",
+            flush=True,
+        )
         out["settings"].append(row)
     return out
 
@@ -178,8 +192,7 @@ def _mpc_first_step_warm(planner, env, model, key, reset_key):
         shifted = jnp.concatenate([solution[1:], planner.initial_mean[:1]])
         return (next_state, shifted), (state.obs, next_state.reward, next_state.obs)
 
-    _, (obs, rewards, next_obs) = jax.lax.scan(body, (state, planner.initial_mean),
-                                               jax.random.split(key, env.horizon))
+    _, (obs, rewards, next_obs) = jax.lax.scan(body, (state, planner.initial_mean), jax.random.split(key, env.horizon))
     return obs, rewards, next_obs
 
 
@@ -189,45 +202,59 @@ def measure_mpc(run_dir: str, episodes: int, factors) -> dict:
     model = sup.ensemble.dynamics_model(state.ensemble)
     resets = evaluation.reset_keys(state.eval_key, episodes)
     plan_key = jax.random.fold_in(state.eval_key, 7)
-    out = {"run": os.path.relpath(run_dir), "env": cfg.env, "preset": cfg.preset,
-           "iteration": int(iteration), "episodes": episodes,
-           "cem": dataclasses.asdict(cfg.planner.cem), "settings": []}
+    out = {
+        "run": os.path.relpath(run_dir),
+        "env": cfg.env,
+        "preset": cfg.preset,
+        "iteration": int(iteration),
+        "episodes": episodes,
+        "cem": dataclasses.asdict(cfg.planner.cem),
+        "settings": [],
+    }
     for factor in factors:
-        for first_step_warm in ((False, True) if factor < 1 else (False,)):
+        for first_step_warm in (False, True) if factor < 1 else (False,):
             planner = make_planner(env, dataclasses.replace(cfg.planner, warm_start_variance=factor))
             t0 = time.perf_counter()
             if first_step_warm:
-                obs, rewards, next_obs = jax.jit(jax.vmap(
-                    lambda r, p=planner: _mpc_first_step_warm(p, env, model, plan_key, r)))(resets)
-                traj = Trajectory(obs=obs, actions=None, rewards=rewards, next_obs=next_obs,
-                                  returns=rewards.sum(-1))
+                obs, rewards, next_obs = jax.jit(
+                    jax.vmap(lambda r, p=planner: _mpc_first_step_warm(p, env, model, plan_key, r))
+                )(resets)
+                traj = Trajectory(obs=obs, actions=None, rewards=rewards, next_obs=next_obs, returns=rewards.sum(-1))
             else:
-                traj = jax.jit(lambda m, r, k, p=planner: evaluation.mpc_episodes(p, m, r, k))(
-                    model, resets, plan_key)
+                traj = jax.jit(lambda m, r, k, p=planner: evaluation.mpc_episodes(p, m, r, k))(model, resets, plan_key)
             m = {k: np.asarray(v).tolist() for k, v in evaluation.summary(env, traj, "mpc").items()}
-            row = {"warm_start_variance": factor, "first_step_warm": first_step_warm, **m,
-                   "seconds": time.perf_counter() - t0}
-            print(f"variance x{factor:g}{' (first step too)' if first_step_warm else ''}: MPC "
-                  f"return {row['mpc_return']:.1f} ± {row['mpc_return_std']:.1f}, final distance "
-                  f"{row['mpc_final_distance']:.3f}", flush=True)
+            row = {
+                "warm_start_variance": factor,
+                "first_step_warm": first_step_warm,
+                **m,
+                "seconds": time.perf_counter() - t0,
+            }
+            print(
+                f"variance x{factor:g}{' (first step too)' if first_step_warm else ''}: MPC "
+                f"return {row['mpc_return']:.1f} ± {row['mpc_return_std']:.1f}, final distance "
+                f"{row['mpc_final_distance']:.3f}",
+                flush=True,
+            )
             out["settings"].append(row)
     return out
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("what", choices=["labels", "mpc"])
     p.add_argument("run", help="a run folder written by train.py")
     p.add_argument("--episodes", type=int, default=3, help="mpc: episodes")
-    p.add_argument("--factors", default="1,0.25,0.0625",
-                   help="mpc: comma-separated warm-start variance factors")
-    p.add_argument("--only", nargs="+", default=None,
-                   help=f"labels: only these settings (by name: {', '.join(repr(s[0]) for s in LABEL_SETTINGS)})")
+    p.add_argument("--factors", default="1,0.25,0.0625", help="mpc: comma-separated warm-start variance factors")
+    p.add_argument(
+        "--only",
+        nargs="+",
+        default=None,
+        help=f"labels: only these settings (by name: {', '.join(repr(s[0]) for s in LABEL_SETTINGS)})",
+    )
     p.add_argument("--reps", type=int, default=3, help="labels: timed calls per setting (median)")
     p.add_argument("--out", default=None, help="JSON file for the result")
     args = p.parse_args(argv)
-    fitjax.enable_compilation_cache()
+    fitjax.configure_cpu()
     try:
         if args.what == "labels":
             known = {s[0] for s in LABEL_SETTINGS}
@@ -236,8 +263,7 @@ def main(argv=None) -> int:
                 raise ValueError(f"unknown label settings {unknown}")
             result = measure_labels(args.run, args.only, args.reps)
         else:
-            result = measure_mpc(args.run, args.episodes,
-                                 [float(x) for x in args.factors.split(",")])
+            result = measure_mpc(args.run, args.episodes, [float(x) for x in args.factors.split(",")])
     except (ValueError, FileNotFoundError) as err:
         print(f"warm_start: error: {err}", file=sys.stderr)
         return 2

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 
+from fitjax.cpu import warn_if_unconfigured
+
 from .base import EnvConfig, EnvState, MjxEnv
 
 _REGISTRY: dict[str, str] = {
@@ -29,19 +31,19 @@ def env_class(name: str) -> type[MjxEnv]:
 
 
 def make(name: str, **overrides) -> MjxEnv:
-    """Build a task by name; ``overrides`` replace fields of the task's config dataclass."""
+    """Build a task by name; ``overrides`` replace fields of the task's config dataclass.
+    Warns (:class:`fitjax.cpu.CpuConfigWarning`) if JAX runs on CPU without fitjax's XLA flags."""
     cls = env_class(name)
     config = cls.config_class()
     fields = {f.name for f in dataclasses.fields(config)}
     unknown = sorted(set(overrides) - fields)
     if unknown:
-        raise ValueError(
-            f"unknown option(s) {unknown} for environment {name!r}; valid options: {sorted(fields)}"
-        )
+        raise ValueError(f"unknown option(s) {unknown} for environment {name!r}; valid options: {sorted(fields)}")
     config = dataclasses.replace(config, **overrides)
     if config.horizon < 1 or config.frame_skip < 1:
         raise ValueError(f"horizon and frame_skip must be >= 1, got {config}")
+    warn_if_unconfigured()
     return cls(config)
 
 
-__all__ = ["EnvConfig", "EnvState", "MjxEnv", "make", "names", "env_class"]
+__all__ = ["EnvConfig", "EnvState", "MjxEnv", "env_class", "make", "names"]

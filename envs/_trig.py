@@ -28,8 +28,7 @@ def sin_cos(x: jax.Array) -> tuple[jax.Array, jax.Array]:
     r = jnp.clip(r, -0.7853982, 0.7853982)  # only bites far beyond |x| = 1e4, where the reduction fails
     z = r * r
     sin_r = ((-1.9515295891e-4 * z + 8.3321608736e-3) * z - 1.6666654611e-1) * z * r + r
-    cos_r = ((2.443315711809948e-5 * z - 1.388731625493765e-3) * z + 4.166664568298827e-2) * z * z \
-        - 0.5 * z + 1.0
+    cos_r = ((2.443315711809948e-5 * z - 1.388731625493765e-3) * z + 4.166664568298827e-2) * z * z - 0.5 * z + 1.0
     quadrant = jnp.mod(q, 4.0)  # exact for the q of finite float32 input
     swap = (quadrant == 1.0) | (quadrant == 3.0)
     sin_x = jnp.where(swap, cos_r, sin_r)

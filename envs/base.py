@@ -8,16 +8,28 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from typing import Any
 
 import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
 from flax import struct
-from mujoco import mjx
-from mujoco.mjx._src import forward as _mjx_forward
-from mujoco.mjx._src import scan as _mjx_scan
+
+
+def _import_mjx_quietly():
+    # mujoco.mjx prints "Failed to import warp" to stdout when its optional GPU backend (warp)
+    # is absent, as it always is on CPU; keep that noise out of users' output.
+    import contextlib
+    import io
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        from mujoco import mjx
+    return mjx
+
+
+mjx = _import_mjx_quietly()
+from mujoco.mjx._src import forward as _mjx_forward  # noqa: E402  (after the quiet import)
+from mujoco.mjx._src import scan as _mjx_scan  # noqa: E402
 
 ASSET_DIR = os.path.dirname(os.path.abspath(__file__))
 
@@ -61,10 +73,10 @@ def rk4_step_rolled(m: mjx.Model, d: mjx.Data) -> mjx.Data:
     F = _mjx_forward
     dt = m.opt.timestep
     d0 = d
-    A, B = F._RK4_A, F._RK4_B  # noqa: N806 (Butcher tableau, stages 2-4)
+    A, B = F._RK4_A, F._RK4_B
     a_stage = jnp.concatenate([jnp.zeros(1), jnp.diag(A)])  # state = d0 + a * dt * (previous k)
     t_stage = d.time + jnp.concatenate([jnp.zeros(1), jnp.tril(A).sum(axis=0)]) * dt
-    integrate_fn = lambda *args: F._integrate_pos(*args, dt=dt)  # noqa: E731
+    integrate_fn = lambda *args: F._integrate_pos(*args, dt=dt)
 
     def stage(carry, x):
         qvel, qacc, act_dot, kqvel, d = carry
@@ -194,8 +206,7 @@ class MjxEnv:
         action = jnp.asarray(action, jnp.float32)
         if action.shape != (self.action_size,):
             raise ValueError(
-                f"{self.name}: expected an action of shape ({self.action_size},), got "
-                f"{action.shape} (vmap for batches)"
+                f"{self.name}: expected an action of shape ({self.action_size},), got {action.shape} (vmap for batches)"
             )
         data = self.pipeline_step(state.data, action)
         obs = self._observe(data)

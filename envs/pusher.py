@@ -86,9 +86,7 @@ class Pusher(MjxEnv):
             k_obj, (2,), jnp.float32
         )
         qpos = jnp.zeros((self.mj_model.nq,), jnp.float32).at[7:9].set(obj)
-        arm_vel = jax.random.uniform(
-            k_vel, (7,), jnp.float32, -self.config.arm_vel_noise, self.config.arm_vel_noise
-        )
+        arm_vel = jax.random.uniform(k_vel, (7,), jnp.float32, -self.config.arm_vel_noise, self.config.arm_vel_noise)
         qvel = jnp.zeros((self.mj_model.nv,), jnp.float32).at[0:7].set(arm_vel)
         return qpos, qvel
 
@@ -111,7 +109,5 @@ class Pusher(MjxEnv):
         tip = data_before.subtree_com[self._tips_id]
         goal = data_before.xpos[self._goal_id]
         return -(
-            1.25 * jnp.sum(jnp.abs(obj - goal))
-            + 0.5 * jnp.sum(jnp.abs(obj - tip))
-            + 0.1 * jnp.sum(jnp.square(action))
+            1.25 * jnp.sum(jnp.abs(obj - goal)) + 0.5 * jnp.sum(jnp.abs(obj - tip)) + 0.1 * jnp.sum(jnp.square(action))
         )

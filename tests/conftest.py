@@ -4,7 +4,8 @@ import pytest
 
 import fitjax
 
-fitjax.enable_compilation_cache(os.environ.get("FITJAX_CACHE_DIR", os.path.join(os.path.dirname(__file__), "..", ".jax_cache")))
+# Before any test touches JAX: XLA CPU flags and the persistent compilation cache.
+fitjax.configure_cpu(os.environ.get("FITJAX_CACHE_DIR", os.path.join(os.path.dirname(__file__), "..", ".jax_cache")))
 
 
 @pytest.fixture(scope="session")

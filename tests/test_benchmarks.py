@@ -18,8 +18,14 @@ def _run(script, out_dir, *extra, timeout=600):
     env = dict(os.environ)
     # Share the tests' persistent compilation cache (conftest.py) so reruns are quick.
     env.setdefault("FITJAX_CACHE_DIR", os.path.join(ROOT, ".jax_cache"))
-    proc = subprocess.run([sys.executable, os.path.join(BENCH, script), "--quick", "--out-dir", str(out_dir),
-                           *extra], env=env, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+    proc = subprocess.run(
+        [sys.executable, os.path.join(BENCH, script), "--quick", "--out-dir", str(out_dir), *extra],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=ROOT,
+    )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-5000:]
     return proc
 
@@ -44,12 +50,28 @@ def test_rollout_vs_relabel_quick(tmp_path):
     r = rows[0]
     assert (r["task"], r["preset"], r["precision"]) == ("cartpole", "smoke", "float32")
     assert r["machine"] and r["jax"] and r["mujoco_mjx"]
-    _positive(rows, [
-        "learner_rollout_s", "mpc_episode_s", "relabel_s", "plan_s", "fit_step_s", "pets_step_s",
-        "relabel_per_state_s", "pets_over_learner_rollout", "pets_iter_over_fit_iter",
-        "relabel_over_plan_per_state", "learner_rollout_compile_s", "mpc_episode_compile_s",
-        "relabel_compile_s", "plan_compile_s", "fit_step_compile_s", "pets_step_compile_s", "peak_rss_mb",
-    ])
+    _positive(
+        rows,
+        [
+            "learner_rollout_s",
+            "mpc_episode_s",
+            "relabel_s",
+            "plan_s",
+            "fit_step_s",
+            "pets_step_s",
+            "relabel_per_state_s",
+            "pets_over_learner_rollout",
+            "pets_iter_over_fit_iter",
+            "relabel_over_plan_per_state",
+            "learner_rollout_compile_s",
+            "mpc_episode_compile_s",
+            "relabel_compile_s",
+            "plan_compile_s",
+            "fit_step_compile_s",
+            "pets_step_compile_s",
+            "peak_rss_mb",
+        ],
+    )
     assert int(r["relabel_states"]) == int(r["horizon"]) == 10
     study = _rows(tmp_path / "rollout_vs_relabel_scaling.csv")
     assert {s["study"] for s in study} == {"states", "chunk", "devices"}
@@ -70,12 +92,30 @@ def test_planner_quick(tmp_path):
     _run("planner.py", tmp_path)
     rows = _rows(tmp_path / "planner.csv")
     assert {(r["precision"], r["xla_flags_variant"]) for r in rows} == {
-        ("float32", "fitjax flags"), ("bfloat16", "fitjax flags"),
-        ("float32", "no flags"), ("bfloat16", "no flags")}
+        ("float32", "fitjax flags"),
+        ("bfloat16", "fitjax flags"),
+        ("float32", "no flags"),
+        ("bfloat16", "no flags"),
+    }
     assert {r["noise"] for r in rows} == {"fresh", "shared"}  # smoke's own + the other setting
-    _positive(rows, ["plan_s", "plan_s_scaled", "relabel_s", "relabel_per_state_s", "plan_gflops",
-                     "relabel_gflops", "matmul_s", "matmul_gflops", "plan_over_matmul",
-                     "macs_per_forward", "flop_per_plan", "cem_iterations_run", "peak_rss_mb"])
+    _positive(
+        rows,
+        [
+            "plan_s",
+            "plan_s_scaled",
+            "relabel_s",
+            "relabel_per_state_s",
+            "plan_gflops",
+            "relabel_gflops",
+            "matmul_s",
+            "matmul_gflops",
+            "plan_over_matmul",
+            "macs_per_forward",
+            "flop_per_plan",
+            "cem_iterations_run",
+            "peak_rss_mb",
+        ],
+    )
     for r in rows:
         assert r["matmul_layout"] in ("batched", "members") and r["network_layout"] in ("batched", "members")
         da = float(r["mean_abs_da_vs_f32_rel"])
@@ -97,13 +137,19 @@ def test_wallclock_time_to_target_from_run_folders(tmp_path):
     def run(name, key, returns, seconds, every=1):
         d = tmp_path / name
         d.mkdir()
-        runs.append_metrics(str(d), [
-            {"iteration": i + 1, "seconds": s, key: (r if (i + 1) % every == 0 else None)}
-            for i, (r, s) in enumerate(zip(returns, seconds))])
+        runs.append_metrics(
+            str(d),
+            [
+                {"iteration": i + 1, "seconds": s, key: (r if (i + 1) % every == 0 else None)}
+                for i, (r, s) in enumerate(zip(returns, seconds))
+            ],
+        )
         return str(d)
 
-    fit = [run("fit0", "learner_return", [-90, -60, -50, -45], [1, 1, 1, 1]),
-           run("fit1", "learner_return", [-80, -50, -40, -45], [1, 1, 1, 1])]
+    fit = [
+        run("fit0", "learner_return", [-90, -60, -50, -45], [1, 1, 1, 1]),
+        run("fit1", "learner_return", [-80, -50, -40, -45], [1, 1, 1, 1]),
+    ]
     pets = [run("pets", "pets_return", [-70, -60, -50, -48], [5, 5, 5, 5], every=2)]
     result = wallclock.compare(fit, pets)
     assert result["fit"]["iterations"] == [1, 2, 3, 4]

@@ -86,15 +86,13 @@ def test_grow_pads_zero_rows_and_continues_like_a_larger_buffer():
 
 def test_per_row_draws_do_not_depend_on_the_number_of_rows():
     key = jax.random.PRNGKey(7)
-    u_short, u_long = per_row_uniform(key, 50, (3,)), jax.jit(
-        lambda k: per_row_uniform(k, 130, (3,)))(key)
+    u_short, u_long = per_row_uniform(key, 50, (3,)), jax.jit(lambda k: per_row_uniform(k, 130, (3,)))(key)
     assert u_short.shape == (50, 3) and u_long.shape == (130, 3)
     np.testing.assert_array_equal(u_short, u_long[:50])
     assert 0.0 <= float(u_long.min()) and float(u_long.max()) < 1.0
     assert len(np.unique(np.asarray(u_long))) == u_long.size  # rows differ from each other
     np.testing.assert_array_equal(per_row_uniform(key, 20), per_row_uniform(key, 40)[:20])
-    draw = jax.jit(lambda n_max: (per_row_randint(key, 40, (2,), 3, n_max),
-                                  per_row_randint(key, 90, (2,), 3, n_max)))
+    draw = jax.jit(lambda n_max: (per_row_randint(key, 40, (2,), 3, n_max), per_row_randint(key, 90, (2,), 3, n_max)))
     short, long = draw(jnp.int32(17))
     np.testing.assert_array_equal(short, long[:40])
     assert int(long.min()) >= 3 and int(long.max()) < 17

@@ -25,8 +25,7 @@ def test_quick_study_writes_figures_and_json(quick_run):
         assert os.path.getsize(os.path.join(out, name)) > 1000
     n = QUICK.iterations
     assert len(res["regret"]) == len(res["bound"]) == len(res["f"]) == n
-    assert set(res["late_learners"]) == set(res["late_learners_summary"]) == {
-        str(s) for s in QUICK.starts}
+    assert set(res["late_learners"]) == set(res["late_learners_summary"]) == {str(s) for s in QUICK.starts}
     for s, v in res["late_learners"].items():
         assert len(v) == n - int(s) + 1 and all(np.isfinite(v))
     assert res["settings"]["iterations"] == n
@@ -57,11 +56,14 @@ def test_quick_study_regret_below_theorem1_as_stated(quick_run):
     assert c["max_theta_norm"] <= QUICK.radius * (1 + 1e-5)
 
 
-@pytest.mark.parametrize("argv, match", [
-    (["--quick"], "--out"),
-    (["--out", "x", "--iterations", "1"], "iterations must be >= 2"),
-    (["--out", "x", "--bias-scale", "-1"], "bias_scale"),
-])
+@pytest.mark.parametrize(
+    "argv, match",
+    [
+        (["--quick"], "--out"),
+        (["--out", "x", "--iterations", "1"], "iterations must be >= 2"),
+        (["--out", "x", "--bias-scale", "-1"], "bias_scale"),
+    ],
+)
 def test_bad_arguments(argv, match, capsys):
     with pytest.raises(SystemExit) as err:
         cartpole_study.main(argv)

@@ -5,7 +5,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from fitjax.supervisor.cem import NAN_COST, CEMConfig, cem_minimize, constrained_variance, sample_sequences
+from fitjax.supervisor.cem import (
+    NAN_COST,
+    CEMConfig,
+    cem_minimize,
+    constrained_variance,
+    sample_sequences,
+)
 
 H, A = 4, 2
 LOW = -jnp.ones((A,), jnp.float32)
@@ -66,8 +72,15 @@ def test_samples_never_leave_the_bounds():
         jax.debug.callback(lambda s: seen.append(np.asarray(s)), samples)
         return quadratic(target)(samples, key)
 
-    mean, info = cem_minimize(recording_cost, MEAN0, VAR0, LOW, HIGH, jax.random.key(2),
-                              CEMConfig(population=64, elites=8, iterations=10, epsilon=0.0))
+    mean, info = cem_minimize(
+        recording_cost,
+        MEAN0,
+        VAR0,
+        LOW,
+        HIGH,
+        jax.random.key(2),
+        CEMConfig(population=64, elites=8, iterations=10, epsilon=0.0),
+    )
     jax.block_until_ready(mean)
     assert len(seen) == int(info.iterations) == 10
     allsamples = np.stack(seen)

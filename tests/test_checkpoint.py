@@ -9,8 +9,11 @@ from fitjax.runs import checkpoint
 
 
 def _state(seed=0):
-    return {"key": jax.random.PRNGKey(seed), "w": jnp.arange(6.0).reshape(2, 3) + seed,
-            "step": jnp.asarray(seed, jnp.int32)}
+    return {
+        "key": jax.random.PRNGKey(seed),
+        "w": jnp.arange(6.0).reshape(2, 3) + seed,
+        "step": jnp.asarray(seed, jnp.int32),
+    }
 
 
 def test_round_trip_keeps_raw_uint32_keys(tmp_path):
@@ -125,15 +128,16 @@ def test_no_checkpoint_restores_is_a_clear_error(tmp_path):
     checkpoint.save(d, 2, _state())
     _garbage(os.path.join(d, "1"))
     _truncate_half(os.path.join(d, "2"))
-    with pytest.raises(checkpoint.CheckpointError,
-                       match=r"none of the 2 checkpoints .* checkpoint 2 cannot be "
-                             r"restored.*checkpoint 1"):
+    with pytest.raises(
+        checkpoint.CheckpointError,
+        match=r"none of the 2 checkpoints .* checkpoint 2 cannot be "
+        r"restored.*checkpoint 1",
+    ):
         checkpoint.restore_latest_valid(d, _state())
     # a wrong configuration is named as such, not as corruption
     checkpoint.save(str(tmp_path / "other"), 1, _state())
     with pytest.raises(checkpoint.CheckpointError, match="does not match this configuration"):
-        checkpoint.restore_latest_valid(str(tmp_path / "other"),
-                                        {**_state(), "w": jnp.zeros((5, 5))})
+        checkpoint.restore_latest_valid(str(tmp_path / "other"), {**_state(), "w": jnp.zeros((5, 5))})
 
 
 def test_set_aside_lets_training_rewrite_the_steps(tmp_path):

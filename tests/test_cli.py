@@ -8,8 +8,7 @@ import pytest
 
 from fitjax import cli, runs
 
-SMALL = ["--env", "cartpole", "--preset", "smoke", "--env-horizon", "12", "--eval-every", "2",
-         "--quiet"]
+SMALL = ["--env", "cartpole", "--preset", "smoke", "--env-horizon", "12", "--eval-every", "2", "--quiet"]
 
 
 def _run(argv, capsys=None):
@@ -23,7 +22,7 @@ def _run(argv, capsys=None):
         (["--env", "hopper"], "invalid choice"),
         (["--preset", "huge"], "invalid choice"),
         (["--iterations", "0"], "iterations"),
-        (["--particles", "3", "--preset", "smoke"], "multiple of num_members"),
+        (["--particles", "3", "--preset", "smoke"], "multiple of the number of ensemble members"),
         (["--beta", "1.5"], "beta"),
         (["--random-rollouts", "0"], "random_rollouts must be >= 1"),
         (["--warm-start-variance", "0"], "warm_start_variance must be in (0, 1]"),
@@ -43,15 +42,28 @@ def test_bad_flags_give_clear_errors(tmp_path, capsys, argv, message):
 
 def test_label_flags_set_the_planner():
     args = cli.build_parser().parse_args(
-        ["--preset", "smoke", "--label-start", "learner", "--warm-start-variance", "0.0625",
-         "--label-iterations", "1", "--label-population", "20"])
+        [
+            "--preset",
+            "smoke",
+            "--label-start",
+            "learner",
+            "--warm-start-variance",
+            "0.0625",
+            "--label-iterations",
+            "1",
+            "--label-population",
+            "20",
+        ]
+    )
     planner = cli.config_from_args(args).planner
     assert planner.label_start == "learner" and planner.warm_start_variance == 0.0625
     assert (planner.labels.iterations, planner.labels.population, planner.labels.elites) == (1, 20, 2)
     assert planner.cem.iterations == 2 and planner.cem.population == 32  # the controller's: unchanged
     # the config round-trips through config.json
-    from fitjax.algorithms.config import config_from_dict
     import dataclasses
+
+    from fitjax.algorithms.config import config_from_dict
+
     assert config_from_dict(json.loads(cli.config_from_args(args).to_json())).planner == planner
     assert dataclasses.replace(planner, label_cem=None).labels == planner.cem
 
@@ -137,7 +149,6 @@ def test_train_resume_equivalence_and_outputs(tmp_path, capsys):
 
 
 def test_nan_stops_with_message_and_keeps_results(tmp_path, capsys, monkeypatch):
-    import jax.numpy as jnp
 
     real = cli.make_algorithm
 
@@ -152,8 +163,7 @@ def test_nan_stops_with_message_and_keeps_results(tmp_path, capsys, monkeypatch)
 
     monkeypatch.setattr(cli, "make_algorithm", poisoned)
     out = str(tmp_path / "nan")
-    code = cli.main(SMALL + ["--iterations", "3", "--checkpoint-every", "1", "--out", out,
-                             "--eval-every", "0"])
+    code = cli.main(SMALL + ["--iterations", "3", "--checkpoint-every", "1", "--out", out, "--eval-every", "0"])
     assert code == 2
     assert "NaN" in capsys.readouterr().err
     from fitjax.runs import checkpoint
@@ -163,12 +173,14 @@ def test_nan_stops_with_message_and_keeps_results(tmp_path, capsys, monkeypatch)
 
 
 def test_summarize_returns():
-    rows = [{"iteration": 1, "learner_return": -150.0, "supervisor_return": None},
-            {"iteration": 2, "learner_return": -90.0, "supervisor_return": -60.0},
-            {"iteration": 3, "learner_return": -100.0, "supervisor_return": float("nan")}]
+    rows = [
+        {"iteration": 1, "learner_return": -150.0, "supervisor_return": None},
+        {"iteration": 2, "learner_return": -90.0, "supervisor_return": -60.0},
+        {"iteration": 3, "learner_return": -100.0, "supervisor_return": float("nan")},
+    ]
     assert runs.summarize_returns(rows, "learner_return", last=2) == (
-        "learner_return: iteration 1 -150.0 -> mean of the last 2 evaluated -95.0 "
-        "(best -90.0 at iteration 2)")
+        "learner_return: iteration 1 -150.0 -> mean of the last 2 evaluated -95.0 (best -90.0 at iteration 2)"
+    )
     assert runs.summarize_returns(rows, "supervisor_return").startswith("supervisor_return: iteration 2 -60.0")
     assert runs.summarize_returns(rows, "pets_return") is None
 
@@ -214,8 +226,9 @@ def test_help_states_each_default_once_and_correctly():
 def _git(cwd, *argv):
     import subprocess
 
-    return subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *argv], cwd=cwd,
-                          check=True, capture_output=True, text=True).stdout.strip()
+    return subprocess.run(
+        ["git", "-c", "user.name=t", "-c", "user.email=t@t", *argv], cwd=cwd, check=True, capture_output=True, text=True
+    ).stdout.strip()
 
 
 def test_versions_record_the_git_commit_and_never_fail(tmp_path, monkeypatch):
@@ -226,8 +239,9 @@ def test_versions_record_the_git_commit_and_never_fail(tmp_path, monkeypatch):
     assert "jax" in got and got["fitjax-tree"] in ("clean", "dirty", "unknown")
     if shutil.which("git") is None:
         pytest.skip("git is not installed")
-    here = subprocess.run(["git", "-C", os.path.dirname(runs.__file__), "rev-parse", "HEAD"],
-                          capture_output=True, text=True)
+    here = subprocess.run(
+        ["git", "-C", os.path.dirname(runs.__file__), "rev-parse", "HEAD"], capture_output=True, text=True
+    )
     if here.returncode == 0:
         assert got["fitjax-commit"] == here.stdout.strip()
 
@@ -260,8 +274,7 @@ def test_resume_and_evaluation_fall_back_past_a_corrupt_newest_checkpoint(tmp_pa
     from fitjax.runs import checkpoint
 
     out = str(tmp_path / "run")
-    args = SMALL + ["--iterations", "4", "--checkpoint-every", "1", "--seed", "1", "--no-plot",
-                    "--out", out]
+    args = SMALL + ["--iterations", "4", "--checkpoint-every", "1", "--seed", "1", "--no-plot", "--out", out]
     assert cli.main(args + ["--stop-after", "3"]) == 0
     ckpt = os.path.join(out, "checkpoints")
     assert checkpoint.all_steps(ckpt) == [1, 2, 3]
@@ -299,8 +312,7 @@ def test_resume_and_evaluation_fall_back_past_a_corrupt_newest_checkpoint(tmp_pa
 # One seed, different --iterations: the same iterations (capacity-independent random draws),
 # so a finished run extended with --resume --iterations N equals a run started with N.
 
-EXTEND = SMALL + ["--eval-supervisor-every", "2", "--checkpoint-every", "2", "--seed", "3",
-                  "--no-plot"]
+EXTEND = SMALL + ["--eval-supervisor-every", "2", "--checkpoint-every", "2", "--seed", "3", "--no-plot"]
 _EXTEND_RUNS = {}
 
 
@@ -338,22 +350,24 @@ def _assert_same_metrics(rows_a, rows_b):
             elif isinstance(value, (bool, int, str)):
                 assert value == rb[key], where
             else:
-                np.testing.assert_allclose(np.asarray(rb[key], float), np.asarray(value, float),
-                                           rtol=1e-5, atol=1e-5, err_msg=where)
+                np.testing.assert_allclose(
+                    np.asarray(rb[key], float), np.asarray(value, float), rtol=1e-5, atol=1e-5, err_msg=where
+                )
 
 
 # Each case trains three small runs (~5 min on 2 cores), so all are slow (CI's 20 minutes);
 # the fast selection checks the same equivalence at the step level (test_fit: a grown state
 # continues like a longer run, FIT and PETS) and the capacity-independent draws in
 # test_learners, test_dynamics and test_buffer.
-ALGOS = [pytest.param("fit", "linear", id="fit-linear", marks=pytest.mark.slow),
-         pytest.param("fit", "mlp", id="fit-mlp", marks=pytest.mark.slow),
-         pytest.param("pets", "linear", id="pets", marks=pytest.mark.slow)]
+ALGOS = [
+    pytest.param("fit", "linear", id="fit-linear", marks=pytest.mark.slow),
+    pytest.param("fit", "mlp", id="fit-mlp", marks=pytest.mark.slow),
+    pytest.param("pets", "linear", id="pets", marks=pytest.mark.slow),
+]
 
 
 @pytest.mark.parametrize("algo, learner", ALGOS)
-def test_runs_of_different_lengths_agree_on_their_common_iterations(tmp_path_factory, algo,
-                                                                     learner):
+def test_runs_of_different_lengths_agree_on_their_common_iterations(tmp_path_factory, algo, learner):
     r = _extend_runs(tmp_path_factory, algo, learner)
     short, long = runs.read_metrics(r["short"]), runs.read_metrics(r["long"])
     assert len(short) == 4 and len(long) == 8
@@ -386,8 +400,7 @@ def jax_leaves(tree):
 
 
 @pytest.mark.slow  # reuses the fit-linear extension runs above
-def test_extension_refuses_to_shrink_and_falls_back_past_a_corrupt_checkpoint(
-        tmp_path, tmp_path_factory, capsys):
+def test_extension_refuses_to_shrink_and_falls_back_past_a_corrupt_checkpoint(tmp_path, tmp_path_factory, capsys):
     """An unfinished run extended from iteration 2; its first checkpoint after the extension is
     corrupt, so restoring falls back to the one from before the extension (other shapes) and
     grows it. The result still equals a run started with 8 iterations."""

@@ -146,8 +146,10 @@ def test_training_deterministic_given_key(fitted):
     for a, b in zip(jax.tree.leaves(s1.params), jax.tree.leaves(s2.params)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert float(m1["loss"]) == float(m2["loss"])
-    diff = [np.abs(np.asarray(a) - np.asarray(b)).max()
-            for a, b in zip(jax.tree.leaves(s1.params), jax.tree.leaves(s3.params))]
+    diff = [
+        np.abs(np.asarray(a) - np.asarray(b)).max()
+        for a, b in zip(jax.tree.leaves(s1.params), jax.tree.leaves(s3.params))
+    ]
     assert max(diff) > 0
     assert int(s1.train_calls) == int(state.train_calls) + 1
 
@@ -163,14 +165,12 @@ def test_no_retrace_as_buffer_grows():
     ens = make_ensemble(cfg, obs_size=2, action_size=1, preprocess=preprocess)
     assert ens.input_size == 4
     rng = np.random.default_rng(0)
-    example = {"obs": np.zeros(2, np.float32), "action": np.zeros(1, np.float32),
-               "next_obs": np.zeros(2, np.float32)}
+    example = {"obs": np.zeros(2, np.float32), "action": np.zeros(1, np.float32), "next_obs": np.zeros(2, np.float32)}
     buf = buffer_init(300, example)
     state = ens.init(jax.random.key(0))
     counts = []
     for i in range(4):
-        batch = {k: jnp.asarray(rng.normal(size=(50, v.shape[0])).astype(np.float32))
-                 for k, v in example.items()}
+        batch = {k: jnp.asarray(rng.normal(size=(50, v.shape[0])).astype(np.float32)) for k, v in example.items()}
         buf = buffer_add(buf, batch)
         state, metrics = ens.train(state, buf, jax.random.key(i))
         counts.append(len(traces))
@@ -259,8 +259,9 @@ def test_ts_inf_predict(fitted):
     # The noise is a standard normal per particle and dimension, drawn from the key.
     eps = model.draw(jax.random.key(2), 12)
     np.testing.assert_array_equal(eps, jax.random.normal(jax.random.key(2), (12, 1)))
-    np.testing.assert_allclose(model.predict(model.params, obs, act, jnp.zeros_like(obs)),
-                               got, rtol=1e-6, atol=1e-6)  # zero noise -> the mean
+    np.testing.assert_allclose(
+        model.predict(model.params, obs, act, jnp.zeros_like(obs)), got, rtol=1e-6, atol=1e-6
+    )  # zero noise -> the mean
 
     with pytest.raises(ValueError, match="multiple of the number of ensemble members"):
         model.sample(obs[:10], act[:10], jax.random.key(0))
@@ -353,7 +354,7 @@ def test_training_does_not_depend_on_the_buffer_capacity():
     """The holdout split, bootstrap and epoch shuffles are drawn per row, so the same rows
     train the same ensemble in a buffer of any capacity (a run extended to more iterations
     continues as if it had been sized for them)."""
-    from fitjax.supervisor.ensemble import _masked_permutation
+    from fitjax.supervisor.ensemble_training import _masked_permutation
 
     key = jax.random.key(4)
     valid = jnp.broadcast_to(jnp.arange(300) < 120, (3, 300))
@@ -366,8 +367,7 @@ def test_training_does_not_depend_on_the_buffer_capacity():
     ens = make_ensemble(cfg, 1, 1)
     data = make_data(300, seed=5)
     state0 = ens.init(jax.random.key(0))
-    results = [ens.train(state0, make_buffer(data, capacity=cap), jax.random.key(9))
-               for cap in (300, 330, 1000)]
+    results = [ens.train(state0, make_buffer(data, capacity=cap), jax.random.key(9)) for cap in (300, 330, 1000)]
     (s_ref, m_ref), others = results[0], results[1:]
     for s, m in others:
         for a, b in zip(jax.tree.leaves(s_ref.params), jax.tree.leaves(s.params)):

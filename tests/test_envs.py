@@ -28,28 +28,77 @@ RK4, EULER = mujoco.mjtIntegrator.mjINT_RK4, mujoco.mjtIntegrator.mjINT_EULER
 # Facts from the spec.
 SPEC = {
     "reacher": dict(
-        nq=10, nv=10, nu=7, obs=17, model_input=17, frame_skip=2, horizon=150, timestep=0.01,
-        integrator=RK4, gravity=(0, 0, 0), ctrl=20.0, gear=1.0,
-        masses={"shoulder_pan": 24.31, "shoulder_lift": 10.47, "upper_arm": 5.43,
-                "forearm": 3.04, "gripper_palm": 0.84, "target": 0.18},
-        ranges=[(-2.2854, 1.714602), (-0.5236, 1.3963), (-3.9, 0.8), (-2.3213, 0), None,
-                (-2.094, 0), None, None, None, None],
+        nq=10,
+        nv=10,
+        nu=7,
+        obs=17,
+        model_input=17,
+        frame_skip=2,
+        horizon=150,
+        timestep=0.01,
+        integrator=RK4,
+        gravity=(0, 0, 0),
+        ctrl=20.0,
+        gear=1.0,
+        masses={
+            "shoulder_pan": 24.31,
+            "shoulder_lift": 10.47,
+            "upper_arm": 5.43,
+            "forearm": 3.04,
+            "gripper_palm": 0.84,
+            "target": 0.18,
+        },
+        ranges=[
+            (-2.2854, 1.714602),
+            (-0.5236, 1.3963),
+            (-3.9, 0.8),
+            (-2.3213, 0),
+            None,
+            (-2.094, 0),
+            None,
+            None,
+            None,
+            None,
+        ],
         damping=[10, 10, 0.1, 1.0, 0.1, 0.1, 0.1, 0, 0, 0],
         armature=[0.04] * 7 + [0] * 3,
     ),
     "pusher": dict(
-        nq=11, nv=11, nu=7, obs=20, model_input=20, frame_skip=4, horizon=150, timestep=0.01,
-        integrator=EULER, gravity=(0, 0, 0), ctrl=2.0, gear=1.0, masses={},
-        ranges=[(-2.2854, 2.0), (-0.5236, 1.3963), (-1.5, 1.7), (-2.3213, 0), (-1.5, 1.5),
-                (-1.094, 0), (-1.5, 1.5)] + [(-10.3, 10.3)] * 4,
+        nq=11,
+        nv=11,
+        nu=7,
+        obs=20,
+        model_input=20,
+        frame_skip=4,
+        horizon=150,
+        timestep=0.01,
+        integrator=EULER,
+        gravity=(0, 0, 0),
+        ctrl=2.0,
+        gear=1.0,
+        masses={},
+        ranges=[(-2.2854, 2.0), (-0.5236, 1.3963), (-1.5, 1.7), (-2.3213, 0), (-1.5, 1.5), (-1.094, 0), (-1.5, 1.5)]
+        + [(-10.3, 10.3)] * 4,
         damping=[1, 1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.5, 0.5, 0.5, 0.5],
         armature=[0.04] * 11,
     ),
     "cartpole": dict(
-        nq=2, nv=2, nu=1, obs=4, model_input=5, frame_skip=2, horizon=200, timestep=0.02,
-        integrator=RK4, gravity=(0, 0, -9.81), ctrl=3.0, gear=100.0,
+        nq=2,
+        nv=2,
+        nu=1,
+        obs=4,
+        model_input=5,
+        frame_skip=2,
+        horizon=200,
+        timestep=0.02,
+        integrator=RK4,
+        gravity=(0, 0, -9.81),
+        ctrl=3.0,
+        gear=100.0,
         masses={"cart": 10.47, "pole": 5.02},
-        ranges=[(-2.5, 2.5), None], damping=[1, 1], armature=[0, 0],
+        ranges=[(-2.5, 2.5), None],
+        damping=[1, 1],
+        armature=[0, 0],
     ),
 }
 
@@ -229,8 +278,7 @@ _F64_SCRIPT = textwrap.dedent(
     import jax, jax.numpy as jnp, mujoco, numpy as np
     import fitjax
     from fitjax import envs
-    if sys.argv[2]:
-        fitjax.enable_compilation_cache(sys.argv[2])
+    fitjax.configure_cpu(sys.argv[2] or False)
     env = envs.make(sys.argv[1])
     assert env._data_template.qpos.dtype == jnp.float64
     rng = np.random.default_rng(2)
@@ -260,7 +308,9 @@ def test_mjx_float64_matches_c_tightly(name):
     env_vars = {**os.environ, "JAX_ENABLE_X64": "1"}
     out = subprocess.run(
         [sys.executable, "-c", _F64_SCRIPT, name, jax.config.jax_compilation_cache_dir or ""],
-        capture_output=True, text=True, env=env_vars,
+        capture_output=True,
+        text=True,
+        env=env_vars,
         timeout=600,
     )
     assert out.returncode == 0, out.stderr[-3000:]
@@ -372,13 +422,19 @@ def test_cartpole_model_input(envs_by_name):
 
 def test_goal_distance(envs_by_name):
     reacher = envs_by_name["reacher"]
-    obs = jnp.zeros((2, 17)).at[0, 7:10].set(jnp.asarray([0.1, 0.2, -0.1])).at[1, 7:10].set(
-        jnp.asarray([0.98928, -0.188, 0.0]))
+    obs = (
+        jnp.zeros((2, 17))
+        .at[0, 7:10]
+        .set(jnp.asarray([0.1, 0.2, -0.1]))
+        .at[1, 7:10]
+        .set(jnp.asarray([0.98928, -0.188, 0.0]))
+    )
     want = np.linalg.norm(np.array([0.98928, -0.188, 0.0]) - np.array([0.1, 0.2, -0.1]))
     np.testing.assert_allclose(reacher.goal_distance(obs), [want, 0.0], atol=1e-5)
     cartpole = envs_by_name["cartpole"]
-    np.testing.assert_allclose(cartpole.goal_distance(jnp.asarray([[0.0, np.pi, 0, 0], [0, 0, 0, 0.0]])),
-                               [0.0, 1.2], atol=1e-6)  # upright; hanging: 2 x pole length
+    np.testing.assert_allclose(
+        cartpole.goal_distance(jnp.asarray([[0.0, np.pi, 0, 0], [0, 0, 0, 0.0]])), [0.0, 1.2], atol=1e-6
+    )  # upright; hanging: 2 x pole length
     pusher = envs_by_name["pusher"]
     obs = jnp.zeros((pusher.observation_size,)).at[17:20].set(pusher.goal + jnp.asarray([0.3, 0.4, 0.2]))
     np.testing.assert_allclose(pusher.goal_distance(obs), 0.5, atol=1e-6)  # in the table plane
@@ -484,16 +540,14 @@ def test_action_clipping_like_ctrlrange(jitted, name):
     np.testing.assert_array_equal(s_big.obs, s_clip.obs)
     # The control penalty uses the action as commanded.
     weight = {"reacher": 0.01, "pusher": 0.1, "cartpole": 0.01}[name]
-    np.testing.assert_allclose(
-        s_clip.reward - s_big.reward, weight * (np.sum(big**2) - np.sum(clipped**2)), rtol=1e-4
-    )
+    np.testing.assert_allclose(s_clip.reward - s_big.reward, weight * (np.sum(big**2) - np.sum(clipped**2)), rtol=1e-4)
 
 
 # ---------------------------------------------------------------------------- resets
 def test_reset_distributions(envs_by_name):
     n = 4000
     keys = jax.random.split(jax.random.PRNGKey(8), n)
-    sample = lambda env: jax.jit(jax.vmap(env._reset_qpos_qvel))(keys)  # noqa: E731
+    sample = lambda env: jax.jit(jax.vmap(env._reset_qpos_qvel))(keys)
     # Reacher: arm at zero, goal (0, 0.25, 0) + N(0, 0.1^2).
     qpos, qvel = map(np.asarray, sample(envs_by_name["reacher"]))
     assert np.all(qpos[:, :7] == 0) and np.all(qvel == 0)
@@ -569,9 +623,7 @@ def test_rollout_vmapped(jitted, name):
     cost = jax.vmap(jax.vmap(env.cost))(traj.obs, traj.actions, traj.next_obs)
     if name == "pusher":
         ctrl = 0.1 * np.sum(np.asarray(traj.actions) ** 2, -1)
-        np.testing.assert_allclose(
-            cost[:, :-1] - ctrl[:, :-1], -(traj.rewards[:, 1:] + ctrl[:, 1:]), atol=1e-4
-        )
+        np.testing.assert_allclose(cost[:, :-1] - ctrl[:, :-1], -(traj.rewards[:, 1:] + ctrl[:, 1:]), atol=1e-4)
     else:
         np.testing.assert_allclose(cost, -traj.rewards, atol=1e-4, rtol=1e-5)
 

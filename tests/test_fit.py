@@ -3,7 +3,6 @@
 import dataclasses
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -46,8 +45,7 @@ def fit_run(short_env):
     for _ in range(3):
         state, metrics = step_jit(state)
         history.append(jax.device_get(metrics))
-    return {"cfg": cfg, "init": init, "step": step, "s0": s0, "state": state,
-            "metrics": history, "traces": traces}
+    return {"cfg": cfg, "init": init, "step": step, "s0": s0, "state": state, "metrics": history, "traces": traces}
 
 
 def test_step_compiles_once_and_fills_the_aggregate(short_env, fit_run):
@@ -60,8 +58,9 @@ def test_step_compiles_once_and_fills_the_aggregate(short_env, fit_run):
     # the history holds the learner that collected each iteration's states
     w_hist = jax.tree.leaves(state.learner_history)[0]
     assert w_hist.shape[0] == 3
-    np.testing.assert_allclose(jax.tree.leaves(state.learner_history)[0][0],
-                               jax.tree.leaves(fit_run["s0"].learner.params)[0])
+    np.testing.assert_allclose(
+        jax.tree.leaves(state.learner_history)[0][0], jax.tree.leaves(fit_run["s0"].learner.params)[0]
+    )
     # labels are the supervisor's actions, inside the bounds
     labels = state.dagger.data["label"][: int(state.dagger.size)]
     assert np.all(labels <= short_env.action_high + 1e-5)
@@ -71,8 +70,9 @@ def test_step_compiles_once_and_fills_the_aggregate(short_env, fit_run):
 def test_scan_equals_repeated_steps(fit_run):
     step = fit_run["step"]
     _, hist = jax.jit(lambda s: jax.lax.scan(lambda c, _: step(c), s, None, length=3))(fit_run["s0"])
-    np.testing.assert_allclose(hist["learner_return"],
-                               [m["learner_return"] for m in fit_run["metrics"]], rtol=1e-4, atol=1e-3)
+    np.testing.assert_allclose(
+        hist["learner_return"], [m["learner_return"] for m in fit_run["metrics"]], rtol=1e-4, atol=1e-3
+    )
 
 
 def test_regret_of_a_fit_run(short_env, fit_run):
@@ -82,8 +82,7 @@ def test_regret_of_a_fit_run(short_env, fit_run):
     r = compute_regret(fit_run["cfg"], short_env, state, jax.random.PRNGKey(0))
     assert r["iterations"] == 3 and r["n"] == [1, 2, 3] and len(r["regret"]) == 3
     # Regret_n = sum_{i<=n} l_i(theta_i) - min_theta sum_{i<=n} l_i(theta)
-    np.testing.assert_allclose(r["regret"], np.cumsum(r["loss_theta_i"]) - r["hindsight_loss"],
-                               rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(r["regret"], np.cumsum(r["loss_theta_i"]) - r["hindsight_loss"], rtol=1e-5, atol=1e-5)
     # psi_N is the supervisor that labelled S_N, with the same keys: f_N is exactly 0, while
     # psi_N labelling the same states with other keys is not (CEM and TS-inf are random)
     assert r["supervisor_convergence"][-1] == 0.0
@@ -91,22 +90,29 @@ def test_regret_of_a_fit_run(short_env, fit_run):
     assert np.all(np.isfinite(r["supervisor_convergence"]))
     assert "applicable" in r["theorem1"] and r["theorem1"]["reason"]
     # the labeller is the ensemble before the last retrain, not the retrained one
-    assert not np.allclose(jax.tree.leaves(state.labeller.params)[0],
-                           jax.tree.leaves(state.ensemble.params)[0])
+    assert not np.allclose(jax.tree.leaves(state.labeller.params)[0], jax.tree.leaves(state.ensemble.params)[0])
     with pytest.raises(ValueError, match="at least 2"):
         compute_regret(fit_run["cfg"], short_env, fit_run["s0"], jax.random.PRNGKey(0))
 
 
-@pytest.mark.parametrize("start, take", [
-    pytest.param("learner", 5, id="learner"),
-    pytest.param("sequential", None, id="sequential", marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    "start, take",
+    [
+        pytest.param("learner", 5, id="learner"),
+        pytest.param("sequential", None, id="sequential", marks=pytest.mark.slow),
+    ],
+)
 def test_warm_started_labels_and_their_regret(short_env, fit_run, start, take):
     # Labels planned from the learner's actions (or MPC's shifted plan along the trajectory):
     # the final supervisor relabels each state with the same start and keys, so f_N == 0.
     from fitjax.analysis.run_regret import compute_regret
 
-    planner = dataclasses.replace(fit_run["cfg"].planner, label_start=start, warm_start_variance=0.25,
-                                  label_cem=dataclasses.replace(fit_run["cfg"].planner.cem, iterations=1))
+    planner = dataclasses.replace(
+        fit_run["cfg"].planner,
+        label_start=start,
+        warm_start_variance=0.25,
+        label_cem=dataclasses.replace(fit_run["cfg"].planner.cem, iterations=1),
+    )
     cfg = dataclasses.replace(fit_run["cfg"], planner=planner, iterations=2)
     init, step = make_fit(cfg, short_env)
     state = jax.jit(init)(jax.random.PRNGKey(0))
@@ -127,8 +133,7 @@ def test_evaluation_protocol(short_env):
     both after the last), on episodes fixed per run: the same for FIT and PETS of one seed."""
     from fitjax.algorithms import evaluation
 
-    cfg = _config(iterations=3, eval_every=2, eval_episodes=4, eval_supervisor_every=2,
-                  eval_supervisor_episodes=2)
+    cfg = _config(iterations=3, eval_every=2, eval_episodes=4, eval_supervisor_every=2, eval_supervisor_episodes=2)
     init, step = make_fit(cfg, short_env)
     step_jit = jax.jit(step)
     s0 = jax.jit(init)(jax.random.PRNGKey(4))
@@ -147,8 +152,9 @@ def test_evaluation_protocol(short_env):
     np.testing.assert_array_equal(s.eval_key, s0.eval_key)  # one set of episodes per run
     # the learner's episodes are the ones its evaluation reports
     learner = make_learner_for(cfg, short_env)
-    traj = evaluation.policy_episodes(short_env, learner.act, s.learner.params,
-                                      evaluation.reset_keys(s.eval_key, 4), jax.random.PRNGKey(0))
+    traj = evaluation.policy_episodes(
+        short_env, learner.act, s.learner.params, evaluation.reset_keys(s.eval_key, 4), jax.random.PRNGKey(0)
+    )
     np.testing.assert_allclose(traj.returns, rows[2]["learner_episode_returns"], rtol=1e-5)
     pets_init, _ = make_pets(dataclasses.replace(cfg, algo="pets"), short_env)
     np.testing.assert_array_equal(jax.jit(pets_init)(jax.random.PRNGKey(4)).eval_key, s0.eval_key)
@@ -157,8 +163,7 @@ def test_evaluation_protocol(short_env):
 def make_learner_for(cfg, env):
     from fitjax.learners import make_learner
 
-    return make_learner(cfg.learner, env.observation_size, env.action_size, env.action_low,
-                        env.action_high)
+    return make_learner(cfg.learner, env.observation_size, env.action_size, env.action_low, env.action_high)
 
 
 def test_vmap_over_seeds(short_env):
@@ -216,7 +221,7 @@ def test_bad_configs_are_clear():
         make_config(env="hopper")
     with pytest.raises(ValueError, match="unknown preset"):
         make_config(env="reacher", preset="huge")
-    with pytest.raises(ValueError, match="multiple of num_members"):
+    with pytest.raises(ValueError, match="multiple of the number of ensemble members"):
         cfg = make_config(env="reacher", preset="smoke")
         dataclasses.replace(cfg, planner=dataclasses.replace(cfg.planner, num_particles=3)).validate()
     with pytest.raises(ValueError, match="beta"):
@@ -237,14 +242,14 @@ def test_learner_improves_from_random_start():
     from fitjax.core.rollout import rollout, uniform_random_policy
 
     env = envs.make("reacher", horizon=50)
-    cfg = make_config(env="reacher", preset="smoke", learner="linear", iterations=6,
-                      eval_supervisor_every=0)
+    cfg = make_config(env="reacher", preset="smoke", learner="linear", iterations=6, eval_supervisor_every=0)
     init, step = make_fit(cfg, env)
     s = jax.jit(init)(jax.random.PRNGKey(0))
     _, hist = jax.jit(lambda s: jax.lax.scan(lambda c, _: step(c), s, None, length=6))(s)
     learner = np.asarray(hist["learner_return"])
-    random_start = float(rollout(env, uniform_random_policy(env), None, jax.random.PRNGKey(1),
-                                 num_envs=4).returns.mean())
+    random_start = float(
+        rollout(env, uniform_random_policy(env), None, jax.random.PRNGKey(1), num_envs=4).returns.mean()
+    )
     assert np.all(np.isfinite(learner))
     # measured: random start about -500, learner about -50 after 5-6 iterations
     assert learner[-2:].mean() > 0.5 * random_start, (learner, random_start)
@@ -290,9 +295,10 @@ def test_grown_state_continues_like_a_longer_run(short_env, algo):
     assert grow_state(long, long_cfg, short_env) is long  # nothing to grow
     with pytest.raises(ValueError, match="cannot shrink"):
         grow_state(long, short_cfg, short_env)
-    other = (dataclasses.replace(long_cfg, learner=dataclasses.replace(long_cfg.learner, kind="mlp"))
-             if algo == "fit" else
-             dataclasses.replace(long_cfg, ensemble=dataclasses.replace(long_cfg.ensemble,
-                                                                        hidden_sizes=(8, 8))))
+    other = (
+        dataclasses.replace(long_cfg, learner=dataclasses.replace(long_cfg.learner, kind="mlp"))
+        if algo == "fit"
+        else dataclasses.replace(long_cfg, ensemble=dataclasses.replace(long_cfg.ensemble, hidden_sizes=(8, 8)))
+    )
     with pytest.raises(ValueError, match="more than its iteration count"):
         grow_state(short, other, short_env)

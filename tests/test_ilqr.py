@@ -5,7 +5,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from fitjax.supervisor.ilqr import ILQRConfig, make_ilqr, mpc_episode, shift, zero_actions
+from fitjax.supervisor.ilqr import (
+    ILQRConfig,
+    make_ilqr,
+    mpc_episode,
+    shift,
+    zero_actions,
+)
 
 SWING = ILQRConfig(horizon=30, iterations=20)
 
@@ -50,8 +56,7 @@ def test_shift():
 
 @pytest.mark.slow
 def test_mpc_swings_up(cartpole, swing_ilqr):
-    episode = jax.jit(lambda k: mpc_episode(cartpole, swing_ilqr, k,
-                                            zero_actions(cartpole, SWING), steps=80))
+    episode = jax.jit(lambda k: mpc_episode(cartpole, swing_ilqr, k, zero_actions(cartpole, SWING), steps=80))
     traj = episode(jax.random.PRNGKey(1))
     rewards = np.asarray(traj.rewards)
     assert rewards[-20:].mean() > 0.9  # pole tip near upright (reward at most 1 a step)

@@ -20,8 +20,10 @@ def _buffer(capacity, obs, label, garbage=True):
     buf = buffer_add(buf, {"obs": jnp.asarray(obs), "label": jnp.asarray(label)})
     if garbage:
         n = obs.shape[0]
-        data = {"obs": buf.data["obs"].at[n:].set(1e6).at[-1].set(jnp.nan),
-                "label": buf.data["label"].at[n:].set(-1e6).at[-1].set(jnp.inf)}
+        data = {
+            "obs": buf.data["obs"].at[n:].set(1e6).at[-1].set(jnp.nan),
+            "label": buf.data["label"].at[n:].set(-1e6).at[-1].set(jnp.inf),
+        }
         buf = buf.replace(data=data)
     return buf
 
@@ -41,14 +43,12 @@ def test_ridge_matches_lstsq_and_ignores_invalid_rows(alpha):
     x = rng.normal(size=(37, O)).astype(np.float32) * [1.0, 2.0, 0.5, 3.0] + 1.5
     y = (x @ rng.normal(size=(O, A)) + rng.normal(size=(37, A)) + [0.7, -2.0]).astype(np.float32)
     learner = make_learner(LearnerConfig(kind="linear", ridge_alpha=alpha), O, A, -10.0, 10.0)
-    state, metrics = jax.jit(learner.fit)(learner.init(jax.random.PRNGKey(0)),
-                                          _buffer(64, x, y), jax.random.PRNGKey(1))
+    state, metrics = jax.jit(learner.fit)(learner.init(jax.random.PRNGKey(0)), _buffer(64, x, y), jax.random.PRNGKey(1))
     w_np, b_np = _numpy_ridge(x.astype(np.float64), y.astype(np.float64), alpha)
     np.testing.assert_allclose(state.params["W"], w_np, rtol=1e-4, atol=1e-4)
     np.testing.assert_allclose(state.params["b"], b_np, rtol=1e-4, atol=1e-4)
     pred = x @ w_np.T + b_np
-    np.testing.assert_allclose(metrics["train_loss"], np.mean(np.sum((pred - y) ** 2, -1)),
-                               rtol=1e-4)
+    np.testing.assert_allclose(metrics["train_loss"], np.mean(np.sum((pred - y) ** 2, -1)), rtol=1e-4)
     assert int(metrics["num_samples"]) == 37 and int(state.num_fits) == 1
 
 
@@ -56,8 +56,7 @@ def test_linear_empty_buffer_gives_zero_policy():
     learner = make_learner(LearnerConfig(kind="linear"), O, A, -1.0, 1.0)
     buf = buffer_init(16, {"obs": jnp.zeros(O), "label": jnp.zeros(A)})
     buf = buf.replace(data={k: v + jnp.nan for k, v in buf.data.items()})
-    state, metrics = jax.jit(learner.fit)(learner.init(jax.random.PRNGKey(0)), buf,
-                                          jax.random.PRNGKey(0))
+    state, metrics = jax.jit(learner.fit)(learner.init(jax.random.PRNGKey(0)), buf, jax.random.PRNGKey(0))
     assert np.all(np.asarray(state.params["W"]) == 0) and np.all(np.asarray(state.params["b"]) == 0)
     assert np.isfinite(float(metrics["train_loss"]))
     # the same holds for alpha = 0 (no penalty to make the system definite)
@@ -79,8 +78,10 @@ def test_linear_fit_does_not_retrace_as_buffer_grows():
     state = learner.init(jax.random.PRNGKey(0))
     sizes, losses = [], []
     for _ in range(4):
-        buf = buffer_add(buf, {"obs": rng.normal(size=(8, O)).astype(np.float32),
-                               "label": rng.normal(size=(8, A)).astype(np.float32)})
+        buf = buffer_add(
+            buf,
+            {"obs": rng.normal(size=(8, O)).astype(np.float32), "label": rng.normal(size=(8, A)).astype(np.float32)},
+        )
         state, metrics = jfit(state, buf, jax.random.PRNGKey(0))
         sizes.append(int(metrics["num_samples"]))
         losses.append(float(metrics["train_loss"]))
@@ -100,17 +101,16 @@ def test_mlp_fits_nonlinear_map_and_act_stays_in_bounds():
     low, high = np.array([-2.0, -1.0], np.float32), np.array([2.0, 3.0], np.float32)
     rng = np.random.default_rng(2)
     obs, label = _tanh_task(512, rng, low, high)
-    config = LearnerConfig(kind="mlp", hidden_sizes=(32, 32), learning_rate=1e-2, epochs=30,
-                           batch_size=64)
+    config = LearnerConfig(kind="mlp", hidden_sizes=(32, 32), learning_rate=1e-2, epochs=30, batch_size=64)
     learner = make_learner(config, 3, 2, low, high)
-    state, metrics = jax.jit(learner.fit)(learner.init(jax.random.PRNGKey(0)),
-                                          _buffer(600, obs, label), jax.random.PRNGKey(1))
+    state, metrics = jax.jit(learner.fit)(
+        learner.init(jax.random.PRNGKey(0)), _buffer(600, obs, label), jax.random.PRNGKey(1)
+    )
     var = np.mean(np.sum((label - label.mean(0)) ** 2, -1))
     assert float(metrics["train_loss"]) < 0.05 * var, (float(metrics["train_loss"]), var)
 
     test_obs, test_label = _tanh_task(256, rng, low, high)
-    pred = jax.vmap(learner.act, (None, 0, None))(state.params, jnp.asarray(test_obs),
-                                                   jax.random.PRNGKey(0))
+    pred = jax.vmap(learner.act, (None, 0, None))(state.params, jnp.asarray(test_obs), jax.random.PRNGKey(0))
     assert np.mean(np.sum((np.asarray(pred) - test_label) ** 2, -1)) < 0.1 * var
     # far-away inputs: raw output leaves the box, act clips it back
     far = jnp.asarray(rng.normal(size=(256, 3)).astype(np.float32) * 100.0)
@@ -185,8 +185,10 @@ def test_mlp_fitted_on_one_repeated_state_stays_constant():
     label = jnp.array([3.0, -2.0], jnp.float32)
     low, high = -jnp.full((2,), 20.0), jnp.full((2,), 20.0)
     learner = make_learner(LearnerConfig(kind="mlp", epochs=50), 6, 2, low, high)
-    buf = buffer_add(buffer_init(750, {"obs": jnp.zeros(6), "label": jnp.zeros(2)}),
-                     {"obs": jnp.tile(state, (150, 1)), "label": jnp.tile(label, (150, 1))})
+    buf = buffer_add(
+        buffer_init(750, {"obs": jnp.zeros(6), "label": jnp.zeros(2)}),
+        {"obs": jnp.tile(state, (150, 1)), "label": jnp.tile(label, (150, 1))},
+    )
     s, _ = jax.jit(learner.fit)(learner.init(jax.random.PRNGKey(0)), buf, jax.random.PRNGKey(1))
     at_data = learner.apply(s.params, state)
     moved = learner.apply(s.params, state + jnp.array([0.1, -0.1, 0.1, 2.0, 3.0, -1.0]))
@@ -201,8 +203,9 @@ def test_mlp_fit_does_not_depend_on_the_buffer_capacity():
     learner = make_learner(config, 3, 2, low, high)
     obs, label = _tanh_task(40, np.random.default_rng(5), low, high)
     state0 = learner.init(jax.random.PRNGKey(0))
-    fits = [jax.jit(learner.fit)(state0, _buffer(cap, obs, label), jax.random.PRNGKey(3))
-            for cap in (48, 200)]  # one batch (48 < 64) / several
+    fits = [
+        jax.jit(learner.fit)(state0, _buffer(cap, obs, label), jax.random.PRNGKey(3)) for cap in (48, 200)
+    ]  # one batch (48 < 64) / several
     (ref, m_ref), (other, m_other) = fits
     for a, b in zip(jax.tree.leaves(ref.params), jax.tree.leaves(other.params)):
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)

@@ -13,11 +13,9 @@ import types
 import pytest
 
 from fitjax import cli, runs
-
 from fitjax.runs import loggers
 
-SMALL = ["--env", "cartpole", "--preset", "smoke", "--env-horizon", "12", "--eval-every", "2",
-         "--quiet"]
+SMALL = ["--env", "cartpole", "--preset", "smoke", "--env-horizon", "12", "--eval-every", "2", "--quiet"]
 
 
 def _events(run_dir):
@@ -30,9 +28,9 @@ def _events(run_dir):
             data = f.read()
         pos = 0
         while pos < len(data):  # TFRecord: length, crc, payload, crc
-            (n,) = struct.unpack("<Q", data[pos:pos + 8])
+            (n,) = struct.unpack("<Q", data[pos : pos + 8])
             event = event_pb2.Event()
-            event.ParseFromString(data[pos + 12:pos + 12 + n])
+            event.ParseFromString(data[pos + 12 : pos + 12 + n])
             out.append((path, event))
             pos += 12 + n + 4
     return out
@@ -62,10 +60,17 @@ def _png(path):
 
 
 def test_scalars_keeps_finite_numbers_and_means_lists():
-    row = {"iteration": 3, "learner_return": -12.5, "supervisor_return": None, "nonfinite": False,
-           "per_episode": [1.0, None, 3.0], "empty": [None], "nan": float("nan"), "name": "x"}
-    assert loggers.scalars(row) == {"iteration": 3.0, "learner_return": -12.5, "nonfinite": 0.0,
-                                    "per_episode": 2.0}
+    row = {
+        "iteration": 3,
+        "learner_return": -12.5,
+        "supervisor_return": None,
+        "nonfinite": False,
+        "per_episode": [1.0, None, 3.0],
+        "empty": [None],
+        "nan": float("nan"),
+        "name": "x",
+    }
+    assert loggers.scalars(row) == {"iteration": 3.0, "learner_return": -12.5, "nonfinite": 0.0, "per_episode": 2.0}
 
 
 def test_none_logger_does_nothing(tmp_path):
@@ -81,9 +86,11 @@ def test_unknown_and_missing_loggers_are_clear_errors(tmp_path, monkeypatch):
         loggers.make_logger("csv", str(tmp_path), {})
     monkeypatch.setitem(sys.modules, "tensorboardX", None)  # as if not installed
     monkeypatch.setitem(sys.modules, "wandb", None)
-    with pytest.raises(loggers.LoggerUnavailable,
-                       match=r"needs the tensorboardX package, which is not installed: "
-                             r"pip install 'fitjax\[tensorboard\]'"):
+    with pytest.raises(
+        loggers.LoggerUnavailable,
+        match=r"needs the tensorboardX package, which is not installed: "
+        r"pip install 'fitjax\[tensorboard\]'",
+    ):
         loggers.make_logger("tensorboard", str(tmp_path), {})
     with pytest.raises(loggers.LoggerUnavailable, match=r"pip install 'fitjax\[wandb\]'"):
         loggers.require("wandb")
@@ -100,8 +107,10 @@ def test_train_with_missing_logger_fails_before_any_work(tmp_path, capsys, monke
 
 
 def test_importing_fitjax_never_imports_the_logger_packages():
-    code = ("import sys; import fitjax, fitjax.runs.loggers, fitjax.cli; fitjax.cli.build_parser(); "
-            "print(sorted(m for m in ('tensorboardX', 'wandb') if m in sys.modules))")
+    code = (
+        "import sys; import fitjax, fitjax.runs.loggers, fitjax.cli; fitjax.cli.build_parser(); "
+        "print(sorted(m for m in ('tensorboardX', 'wandb') if m in sys.modules))"
+    )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stdout.strip().splitlines()[-1] == "[]"
@@ -113,8 +122,16 @@ def test_tensorboard_writes_scalars_config_and_image(tmp_path):
     os.makedirs(run)
     config = {"config": {"env": "cartpole", "iterations": 2}, "seed": 7}
     logger = loggers.make_logger("tensorboard", run, config)
-    logger.log_metrics(1, {"iteration": 1, "learner_return": -10.0, "model/train_loss": 0.5,
-                           "supervisor_return": None, "returns": [1.0, 3.0]})
+    logger.log_metrics(
+        1,
+        {
+            "iteration": 1,
+            "learner_return": -10.0,
+            "model/train_loss": 0.5,
+            "supervisor_return": None,
+            "returns": [1.0, 3.0],
+        },
+    )
     logger.log_metrics(2, {"iteration": 2, "learner_return": -4.0, "model/train_loss": 0.25})
     logger.log_image("returns", _png(str(tmp_path / "returns.png")), 2)
     logger.close()
@@ -124,12 +141,12 @@ def test_tensorboard_writes_scalars_config_and_image(tmp_path):
     assert scalars["model/train_loss"] == {1: 0.5, 2: 0.25}
     assert scalars["returns"] == {1: 2.0}
     assert "supervisor_return" not in scalars
-    texts = [(e.step, v) for _, e in _events(run) for v in e.summary.value
-             if v.tag.startswith("config")]
+    texts = [(e.step, v) for _, e in _events(run) for v in e.summary.value if v.tag.startswith("config")]
     assert len(texts) == 1
     assert '"seed": 7' in texts[0][1].tensor.string_val[0].decode()
-    images = [(v.tag, e.step, v.image) for _, e in _events(run) for v in e.summary.value
-              if v.WhichOneof("value") == "image"]
+    images = [
+        (v.tag, e.step, v.image) for _, e in _events(run) for v in e.summary.value if v.WhichOneof("value") == "image"
+    ]
     assert [(tag, step) for tag, step, _ in images] == [("returns", 2)]
     image = images[0][2]
     assert image.encoded_image_string.startswith(b"\x89PNG")
@@ -167,10 +184,15 @@ def test_wandb_logger_runs_offline(tmp_path, monkeypatch):
     logger.log_metrics(5, {"learner_return": -2.0, "supervisor_return": None})
     logger.log_image("returns", "returns.png", 5)
     logger.close()
-    assert calls[0] == ("init", {"mode": "offline", "dir": str(tmp_path / "run-a"),
-                                 "name": "run-a-resumed-4", "config": {"seed": 1}})
-    assert calls[1:] == [("log", {"learner_return": -2.0}, 5),
-                         ("log", {"returns": ("image", "returns.png")}, 5), ("finish",)]
+    assert calls[0] == (
+        "init",
+        {"mode": "offline", "dir": str(tmp_path / "run-a"), "name": "run-a-resumed-4", "config": {"seed": 1}},
+    )
+    assert calls[1:] == [
+        ("log", {"learner_return": -2.0}, 5),
+        ("log", {"returns": ("image", "returns.png")}, 5),
+        ("finish",),
+    ]
 
 
 def test_train_logs_every_iteration_to_tensorboard(tmp_path):

@@ -12,8 +12,7 @@ from fitjax.supervisor.cem import CEMConfig
 from fitjax.supervisor.planner import PlannerConfig, make_planner, perfect_model
 from toy_env import PointMass
 
-TINY = PlannerConfig(horizon=5, num_particles=4, relabel_chunk=3,
-                     cem=CEMConfig(population=32, elites=4, iterations=3))
+TINY = PlannerConfig(horizon=5, num_particles=4, relabel_chunk=3, cem=CEMConfig(population=32, elites=4, iterations=3))
 
 
 @struct.dataclass
@@ -34,8 +33,7 @@ def linear_predict(params, obs, act, key):
 
 
 def linear_model(noise=0.05, scale=1.0):
-    params = {"A": scale * jnp.eye(2), "B": 0.1 * jnp.eye(2),
-              "noise": jnp.asarray(noise, jnp.float32)}
+    params = {"A": scale * jnp.eye(2), "B": 0.1 * jnp.eye(2), "noise": jnp.asarray(noise, jnp.float32)}
     return LinearModel(params=params, predict=linear_predict)
 
 
@@ -47,7 +45,7 @@ def toy():
 def test_noise_drawn_before_the_rollout_equals_drawing_each_step():
     # A model with ``draw`` (noise drawn for the whole horizon up front) scores exactly like the
     # same model drawing its noise from each step's key inside the rollout.
-    from fitjax.supervisor.ensemble import DynamicsModel
+    from fitjax.supervisor.model import DynamicsModel
 
     env = PointMass()
     params = linear_model(noise=0.3).params
@@ -55,16 +53,16 @@ def test_noise_drawn_before_the_rollout_equals_drawing_each_step():
     def predict_from_noise(p, obs, act, eps):
         return obs @ p["A"].T + act @ p["B"].T + p["noise"] * eps
 
-    drawn = DynamicsModel(predict=predict_from_noise, params=params,
-                          draw=lambda key, n: jax.random.normal(key, (n, 2), jnp.float32))
+    drawn = DynamicsModel(
+        predict=predict_from_noise, params=params, draw=lambda key, n: jax.random.normal(key, (n, 2), jnp.float32)
+    )
     keyed = LinearModel(params=params, predict=linear_predict)
     obs = jnp.asarray([0.3, -0.2])
     samples = jax.random.uniform(jax.random.key(5), (7, TINY.horizon, 2), minval=-1, maxval=1)
     for cfg in (TINY, dataclasses.replace(TINY, shared_noise=True)):
         planner = make_planner(env, cfg)
         got = planner.score(drawn, obs, samples, jax.random.key(3))
-        np.testing.assert_allclose(got, planner.score(keyed, obs, samples, jax.random.key(3)),
-                                   rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(got, planner.score(keyed, obs, samples, jax.random.key(3)), rtol=1e-6, atol=1e-6)
         # ... and like a hand-written TS-inf rollout with the same keys.
         keys = jax.random.split(jax.random.key(3), 7)
         want = []
@@ -80,11 +78,9 @@ def test_noise_drawn_before_the_rollout_equals_drawing_each_step():
         np.testing.assert_allclose(got, jnp.stack(want), rtol=1e-5, atol=1e-5)
 
 
-
 def _plan_each(planner, model, states, key):
     keys = jax.random.split(key, states.shape[0])
-    return jnp.stack([planner.plan(model, s, k, planner.initial_mean)[0][0]
-                      for s, k in zip(states, keys)])
+    return jnp.stack([planner.plan(model, s, k, planner.initial_mean)[0][0] for s, k in zip(states, keys)])
 
 
 @pytest.mark.parametrize("n", [7, 2, 3])  # padded last chunk, fewer states than a chunk, exact
@@ -107,15 +103,16 @@ def test_shared_noise_scores_candidates_on_common_noise():
     obs = jnp.asarray([0.3, -0.2])
     same = jnp.broadcast_to(jnp.full((TINY.horizon, 2), 0.1), (6, TINY.horizon, 2))
     fresh = make_planner(env, TINY).score(model, obs, same, jax.random.key(0))
-    common = make_planner(env, dataclasses.replace(TINY, shared_noise=True)).score(
-        model, obs, same, jax.random.key(0))
+    common = make_planner(env, dataclasses.replace(TINY, shared_noise=True)).score(model, obs, same, jax.random.key(0))
     assert fresh.shape == common.shape == (6,)
     assert float(jnp.std(fresh)) > 1e-3  # independent noise per candidate (PETS)
     np.testing.assert_allclose(common, common[0], rtol=1e-6)  # one draw for all candidates
     # A candidate's cost is still a TS-inf estimate: averaged over keys, both agree.
     keys = jax.random.split(jax.random.key(1), 400)
-    means = [jnp.mean(jax.vmap(lambda k: make_planner(env, cfg).score(model, obs, same[:1], k))(keys))
-             for cfg in (TINY, dataclasses.replace(TINY, shared_noise=True))]
+    means = [
+        jnp.mean(jax.vmap(lambda k: make_planner(env, cfg).score(model, obs, same[:1], k))(keys))
+        for cfg in (TINY, dataclasses.replace(TINY, shared_noise=True))
+    ]
     np.testing.assert_allclose(means[0], means[1], rtol=0.15)
 
 
@@ -123,8 +120,9 @@ def test_relabel_equals_plan_with_shared_noise():
     planner = make_planner(PointMass(), dataclasses.replace(TINY, shared_noise=True))
     states = jax.random.normal(jax.random.key(3), (5, 2))
     key = jax.random.key(12)
-    np.testing.assert_allclose(planner.relabel(linear_model(), states, key),
-                               _plan_each(planner, linear_model(), states, key), atol=1e-5)
+    np.testing.assert_allclose(
+        planner.relabel(linear_model(), states, key), _plan_each(planner, linear_model(), states, key), atol=1e-5
+    )
 
 
 def test_relabel_keyed_is_relabel_with_its_split_keys(toy):
@@ -135,8 +133,7 @@ def test_relabel_keyed_is_relabel_with_its_split_keys(toy):
     keyed = planner.relabel_keyed(linear_model(), states, keys)
     np.testing.assert_array_equal(keyed, planner.relabel(linear_model(), states, key))
     # a state's label depends on its own key only (common random numbers across batches)
-    np.testing.assert_allclose(planner.relabel_keyed(linear_model(), states[3:], keys[3:]),
-                               keyed[3:], atol=1e-6)
+    np.testing.assert_allclose(planner.relabel_keyed(linear_model(), states[3:], keys[3:]), keyed[3:], atol=1e-6)
     with pytest.raises(ValueError, match="5 states but 4 keys"):
         planner.relabel_keyed(linear_model(), states, keys[:4])
 
@@ -156,8 +153,9 @@ def test_relabel_does_not_retrace(toy):
     planner.relabel(linear_model(), states, jax.random.key(0)).block_until_ready()
     traces = TRACES["n"]
     for i in range(3):  # new params, states and keys of the same shapes
-        planner.relabel(linear_model(noise=0.01 * i, scale=1.0 + 0.1 * i), states + i,
-                        jax.random.key(i)).block_until_ready()
+        planner.relabel(
+            linear_model(noise=0.01 * i, scale=1.0 + 0.1 * i), states + i, jax.random.key(i)
+        ).block_until_ready()
     assert TRACES["n"] == traces
 
 
@@ -220,7 +218,7 @@ def test_perfect_model_matches_env_step(reacher):
 def test_planner_scores_the_goal_it_was_given_not_a_predicted_one(reacher):
     """A model that moves the predicted goal onto the end effector cannot make a sequence look
     free: the cost compares the arm with the root observation's goal at every step (PETS)."""
-    from fitjax.supervisor.ensemble import DynamicsModel
+    from fitjax.supervisor.model import DynamicsModel
 
     assert reacher.episode_constant_dims == (7, 8, 9)
 
@@ -232,15 +230,12 @@ def test_planner_scores_the_goal_it_was_given_not_a_predicted_one(reacher):
         del params, act, key
         return obs
 
-    cfg = PlannerConfig(horizon=4, num_particles=2, cem=CEMConfig(population=8, elites=2,
-                                                                  iterations=1))
+    cfg = PlannerConfig(horizon=4, num_particles=2, cem=CEMConfig(population=8, elites=2, iterations=1))
     planner = make_planner(reacher, cfg)
     obs = reacher.reset(jax.random.key(3)).obs
     seqs = 0.5 * jax.random.normal(jax.random.key(4), (3, cfg.horizon, reacher.action_size))
-    cheating = planner.score(DynamicsModel(predict=goal_to_arm, params=()), obs, seqs,
-                             jax.random.key(0))
-    truthful = planner.score(DynamicsModel(predict=honest, params=()), obs, seqs,
-                             jax.random.key(0))
+    cheating = planner.score(DynamicsModel(predict=goal_to_arm, params=()), obs, seqs, jax.random.key(0))
+    truthful = planner.score(DynamicsModel(predict=honest, params=()), obs, seqs, jax.random.key(0))
     dist2 = float(jnp.sum(jnp.square(reacher.ee_position(obs) - obs[7:10])))
     want = cfg.horizon * dist2 + 0.01 * jnp.sum(jnp.square(seqs), axis=(1, 2))
     np.testing.assert_allclose(cheating, truthful, rtol=1e-6)
@@ -254,8 +249,11 @@ def test_mpc_with_perfect_model_solves_reacher():
     from fitjax.core.rollout import episode
 
     env = envs.make("reacher", horizon=60)
-    config = PlannerConfig(horizon=25, num_particles=1,  # the perfect model is deterministic
-                           cem=CEMConfig(population=64, elites=8, iterations=5))
+    config = PlannerConfig(
+        horizon=25,
+        num_particles=1,  # the perfect model is deterministic
+        cem=CEMConfig(population=64, elites=8, iterations=5),
+    )
     planner = make_planner(env, config)
     key = jax.random.key(0)
     traj = planner.mpc_episode(perfect_model(env), key)
@@ -265,18 +263,19 @@ def test_mpc_with_perfect_model_solves_reacher():
     final = traj.next_obs[-1]
     distance = float(jnp.linalg.norm(env.ee_position(final) - env.goal_position(final)))
     start = float(jnp.linalg.norm(env.ee_position(traj.obs[0]) - env.goal_position(traj.obs[0])))
-    sq_dist = lambda t: float(jnp.sum(jnp.square(env.ee_position(t.next_obs) - env.goal_position(t.next_obs))))  # noqa: E731
-    print(f"reacher MPC: distance {start:.3f} -> {distance:.3f} m, return "
-          f"{float(traj.returns):.2f} (zero-action {float(zero.returns):.2f}), summed squared "
-          f"distance {sq_dist(traj):.2f} (zero-action {sq_dist(zero):.2f})")
+    sq_dist = lambda t: float(jnp.sum(jnp.square(env.ee_position(t.next_obs) - env.goal_position(t.next_obs))))
+    print(
+        f"reacher MPC: distance {start:.3f} -> {distance:.3f} m, return "
+        f"{float(traj.returns):.2f} (zero-action {float(zero.returns):.2f}), summed squared "
+        f"distance {sq_dist(traj):.2f} (zero-action {sq_dist(zero):.2f})"
+    )
     assert distance < 0.1
     # In 60 steps the 0.01 ||a||^2 torque penalty of reaching 1 m eats most of the gain, so the
     # return is compared on its distance term, which MPC must cut by more than half.
     assert sq_dist(traj) < 0.5 * sq_dist(zero)
 
 
-WARM = dataclasses.replace(TINY, warm_start_variance=0.25,
-                           label_cem=CEMConfig(population=16, elites=4, iterations=2))
+WARM = dataclasses.replace(TINY, warm_start_variance=0.25, label_cem=CEMConfig(population=16, elites=4, iterations=2))
 
 
 def _cem_by_hand(planner, model, obs, key, start, var_factor, cem):
@@ -285,9 +284,8 @@ def _cem_by_hand(planner, model, obs, key, start, var_factor, cem):
 
     env = PointMass()
     var = jnp.square(env.action_high - env.action_low) / 16 * var_factor
-    cost = lambda samples, k: planner.score(model, obs, samples, k)  # noqa: E731
-    return cem_minimize(cost, start, jnp.tile(var, (TINY.horizon, 1)), env.action_low,
-                        env.action_high, key, cem)[0]
+    cost = lambda samples, k: planner.score(model, obs, samples, k)
+    return cem_minimize(cost, start, jnp.tile(var, (TINY.horizon, 1)), env.action_low, env.action_high, key, cem)[0]
 
 
 def test_learner_warm_starts_are_the_next_actions_padded_with_the_fill():
@@ -351,8 +349,9 @@ def test_sequential_labels_are_what_mpc_planned_along_its_own_episode():
     # ... and a hand-written MPC loop with cem_minimize
     solution = planner.initial_mean
     for t in range(env.horizon):
-        solution = _cem_by_hand(planner, model, episode.obs[t], step_keys[t], solution,
-                                1.0 if t == 0 else 0.25, cfg.cem)
+        solution = _cem_by_hand(
+            planner, model, episode.obs[t], step_keys[t], solution, 1.0 if t == 0 else 0.25, cfg.cem
+        )
         np.testing.assert_allclose(episode.actions[t], solution[0], rtol=1e-5, atol=1e-6)
         solution = jnp.concatenate([solution[1:], jnp.zeros((1, 2))])
 

@@ -11,8 +11,7 @@ from fitjax.analysis import regret as R
 from fitjax.learners import LearnerConfig, linear_apply, make_learner
 
 N, T, O, A = 300, 48, 3, 2
-TEACHER = {"W": np.array([[0.5, -0.3, 0.2], [0.1, 0.4, -0.6]], np.float32),
-           "b": np.array([0.3, -0.2], np.float32)}
+TEACHER = {"W": np.array([[0.5, -0.3, 0.2], [0.1, 0.4, -0.6]], np.float32), "b": np.array([0.3, -0.2], np.float32)}
 _hindsight = jax.jit(R.hindsight_linear)  # eager op-by-op dispatch is slow on CPU
 RADIUS = 2.0 * float(np.sqrt(np.sum(TEACHER["W"] ** 2) + np.sum(TEACHER["b"] ** 2)))
 
@@ -23,7 +22,7 @@ def _problem(bias_fn, seed=0, garbage=True):
     rng = np.random.default_rng(seed)
     states = rng.normal(size=(N, T, O)).astype(np.float32)
     mask = np.ones((N, T), np.float32)
-    mask[1::2, T - 8:] = 0.0
+    mask[1::2, T - 8 :] = 0.0
     clean = states @ TEACHER["W"].T + TEACHER["b"] + 0.1 * rng.normal(size=(N, T, A))
     u = np.array([1.0, 1.0]) / np.sqrt(2.0)
     i = np.arange(1, N + 1, dtype=np.float64)[:, None, None]
@@ -52,19 +51,19 @@ def _ogd_pipeline(states, labels, labels_final, mask, half_width, ridge):
     alpha = jnp.where(ridge > 0, ridge, consts["alpha"])
     thetas = R.projected_ogd(states, labels, mask, alpha, radius=RADIUS, ridge=ridge)
     star = R.hindsight_linear(states, labels_final, mask, ridge=ridge, radius=RADIUS)
-    losses = R.per_iteration_losses(linear_apply, thetas, states, labels_final, mask,
-                                    ridge=ridge)
-    star_losses = R.per_iteration_losses(linear_apply, star, states, labels_final, mask,
-                                         stacked=False, ridge=ridge)
+    losses = R.per_iteration_losses(linear_apply, thetas, states, labels_final, mask, ridge=ridge)
+    star_losses = R.per_iteration_losses(linear_apply, star, states, labels_final, mask, stacked=False, ridge=ridge)
     regret = R.empirical_regret(losses, star_losses)
     f = R.supervisor_convergence(labels, labels_final, mask)
     pred = jax.vmap(linear_apply)(thetas, states)
-    resid = jnp.maximum(jnp.linalg.norm(pred - labels, axis=-1),
-                        jnp.linalg.norm(pred - labels_final, axis=-1))
+    resid = jnp.maximum(jnp.linalg.norm(pred - labels, axis=-1), jnp.linalg.norm(pred - labels_final, axis=-1))
     return {
-        **consts, "alpha_ogd": alpha, "regret": regret, "f": f, "thetas": thetas,
-        "bound": R.theorem1_bound(alpha, consts["G"], consts["delta"], consts["D"], f,
-                                  consts["ridge_grad"]),
+        **consts,
+        "alpha_ogd": alpha,
+        "regret": regret,
+        "f": f,
+        "thetas": thetas,
+        "bound": R.theorem1_bound(alpha, consts["G"], consts["delta"], consts["D"], f, consts["ridge_grad"]),
         "exponent": R.growth_exponent(regret),
         "max_resid": jnp.max(jnp.where(mask > 0, resid, 0.0)),
         "theta_norm": jax.vmap(lambda p: R.tree_norm(p))(thetas),
@@ -73,8 +72,7 @@ def _ogd_pipeline(states, labels, labels_final, mask, half_width, ridge):
 
 def _run(bias_fn, ridge=0.0):
     states, labels, labels_final, mask = _problem(bias_fn)
-    out = _ogd_pipeline(states, labels, labels_final, mask,
-                        _half_width(states, labels, mask), np.float32(ridge))
+    out = _ogd_pipeline(states, labels, labels_final, mask, _half_width(states, labels, mask), np.float32(ridge))
     # the assumptions of Theorem 1 hold on this data
     assert 0 < float(out["alpha_ogd"]) <= float(out["alpha"])
     assert float(out["max_resid"]) <= float(out["delta"])
@@ -86,8 +84,7 @@ def test_ogd_improving_supervisor_below_theorem1_bound_and_sublinear():
     c = 1.0
     out, (_, _, _, mask) = _run(lambda i: c / np.sqrt(i))
     i = np.arange(1, N + 1)
-    np.testing.assert_allclose(out["f"], c * np.abs(1 / np.sqrt(i) - 1 / np.sqrt(N)), rtol=1e-4,
-                               atol=1e-6)
+    np.testing.assert_allclose(out["f"], c * np.abs(1 / np.sqrt(i) - 1 / np.sqrt(N)), rtol=1e-4, atol=1e-6)
     assert np.all(out["regret"] <= out["bound"])
     assert np.all(np.diff(out["bound"]) > 0)
     assert out["exponent"] < 0.5  # sublinear (bound: O(sqrt N); empirically far below)
@@ -107,10 +104,8 @@ def test_ridge_ogd_below_theorem1_bound_as_stated():
 
 def test_ogd_step_is_the_scan_body():
     states, labels, _, mask = _problem(lambda i: 1.0 / np.sqrt(i))
-    n, kw = 6, {"ridge": 0.5, "radius": 1.0, "center": {"W": jnp.full((A, O), 0.1),
-                                                        "b": jnp.zeros(A)}}
-    thetas = jax.jit(lambda s, y, m: R.projected_ogd(s, y, m, 0.7, **kw))(
-        states[:n], labels[:n], mask[:n])
+    n, kw = 6, {"ridge": 0.5, "radius": 1.0, "center": {"W": jnp.full((A, O), 0.1), "b": jnp.zeros(A)}}
+    thetas = jax.jit(lambda s, y, m: R.projected_ogd(s, y, m, 0.7, **kw))(states[:n], labels[:n], mask[:n])
     step = jax.jit(lambda p, s, y, m, i: R.ogd_step(p, s, y, m, i, 0.7, **kw))
     theta = R.project_ball(kw["center"], kw["center"], kw["radius"])
     for i in range(n):
@@ -143,8 +138,7 @@ def test_growth_exponent_detects_linear_regret():
 
 
 def _total_loss(params, states, labels, mask, stacked, ridge=0.0):
-    losses = R.per_iteration_losses(linear_apply, params, states, labels, mask, stacked=stacked,
-                                    ridge=ridge)
+    losses = R.per_iteration_losses(linear_apply, params, states, labels, mask, stacked=stacked, ridge=ridge)
     return np.asarray(jnp.sum(losses, axis=-1))
 
 
@@ -175,8 +169,9 @@ def test_hindsight_linear_is_the_minimiser(ridge):
         assert total < _total_loss(moved, states, labels_final, mask, stacked=False, ridge=ridge)
     if ridge == 0.0:
         star_total = _total_loss(star, states, labels_final, mask, stacked=False)
-        totals = jax.vmap(lambda p: jnp.sum(R.per_iteration_losses(
-            linear_apply, p, states, labels_final, mask, stacked=False)))(out["thetas"])
+        totals = jax.vmap(
+            lambda p: jnp.sum(R.per_iteration_losses(linear_apply, p, states, labels_final, mask, stacked=False))
+        )(out["thetas"])
         assert np.all(star_total <= np.asarray(totals) * (1 + 1e-6))
         perturbed = jax.tree.map(lambda x: x + 0.01, star)
         assert star_total < _total_loss(perturbed, states, labels_final, mask, stacked=False)
@@ -194,8 +189,7 @@ def test_hindsight_in_ball_is_the_constrained_minimiser():
 
     @jax.jit
     def total(p):
-        return jnp.sum(R.per_iteration_losses(linear_apply, p, states, labels_final, mask,
-                                              stacked=False))
+        return jnp.sum(R.per_iteration_losses(linear_apply, p, states, labels_final, mask, stacked=False))
 
     # KKT: the gradient points straight back into the ball, -∇F ∝ (θ* − centre), μ > 0
     grad = jax.grad(total)(star)
@@ -227,8 +221,7 @@ def test_hindsight_mlp_beats_every_iterate():
     mask = np.ones((n, t), np.float32)
     mask[::2, -4:] = 0.0
     labels = np.tanh(states @ rng.normal(size=(3, 2))).astype(np.float32)
-    learner = make_learner(LearnerConfig(kind="mlp", epochs=5, batch_size=16,
-                                         learning_rate=1e-2), 3, 2, -1.0, 1.0)
+    learner = make_learner(LearnerConfig(kind="mlp", epochs=5, batch_size=16, learning_rate=1e-2), 3, 2, -1.0, 1.0)
     from fitjax.core.buffer import buffer_add, buffer_init
 
     buf = buffer_init(n * t, {"obs": jnp.zeros(3), "label": jnp.zeros(2)})
@@ -241,13 +234,13 @@ def test_hindsight_mlp_beats_every_iterate():
         state, _ = fit(state, buf, jax.random.PRNGKey(i))
         params.append(state.params)
     stacked = jax.tree.map(lambda *x: jnp.stack(x), *params)
-    star = jax.jit(functools.partial(R.hindsight_mlp, learner.apply, learning_rate=3e-3,
-                                     steps=600))(params[-1], states, labels, mask)
+    star = jax.jit(functools.partial(R.hindsight_mlp, learner.apply, learning_rate=3e-3, steps=600))(
+        params[-1], states, labels, mask
+    )
 
     @jax.jit
     def total(p):
-        return jnp.sum(R.per_iteration_losses(learner.apply, p, states, labels, mask,
-                                              stacked=False))
+        return jnp.sum(R.per_iteration_losses(learner.apply, p, states, labels, mask, stacked=False))
 
     totals = np.asarray(jax.vmap(total)(stacked))
     assert float(total(star)) < totals.min()
@@ -270,20 +263,19 @@ def test_constants_bound_and_convergence_formulas():
     c_r = R.theorem1_constants(states[:1, :4] * 0.1, mask[:1, :4], -1.0, 1.0, ridge=1.0)
     np.testing.assert_allclose(c_r["alpha"], 2 * 0.025 + 1.0, rtol=1e-4)
     assert np.isinf(float(c_r["D"])) and np.isinf(float(c_r["ridge_grad"]))
-    c_e = R.theorem1_constants(states, mask, -1.0, 1.0, radius=3.0, ridge=0.5,
-                               center={"W": jnp.full((1, 1), 3.0), "b": jnp.full(1, 4.0)})
+    c_e = R.theorem1_constants(
+        states, mask, -1.0, 1.0, radius=3.0, ridge=0.5, center={"W": jnp.full((1, 1), 3.0), "b": jnp.full(1, 4.0)}
+    )
     np.testing.assert_allclose(c_e["alpha"], 0.5, rtol=1e-6)
     np.testing.assert_allclose(c_e["ridge_grad"], 0.5 * (5.0 + 3.0), rtol=1e-6)
 
     f = np.array([0.5, 0.25, 0.0, 0.125], np.float32)
     bound = R.theorem1_bound(2.0, 3.0, 0.5, 4.0, f)
     n = np.arange(1, 5)
-    np.testing.assert_allclose(bound, (2 * 9 * 0.25 / 2.0) * (1 + np.log(n))
-                               + 2 * 3 * 4 * np.cumsum(f), rtol=1e-5)
+    np.testing.assert_allclose(bound, (2 * 9 * 0.25 / 2.0) * (1 + np.log(n)) + 2 * 3 * 4 * np.cumsum(f), rtol=1e-5)
     # ridge: δ' = δ + ridge_grad/(2G)
     bound_r = R.theorem1_bound(2.0, 3.0, 0.5, 4.0, f, ridge_grad=1.5)
-    np.testing.assert_allclose(bound_r, (2 * 9 * 0.75**2 / 2.0) * (1 + np.log(n))
-                               + 2 * 3 * 4 * np.cumsum(f), rtol=1e-5)
+    np.testing.assert_allclose(bound_r, (2 * 9 * 0.75**2 / 2.0) * (1 + np.log(n)) + 2 * 3 * 4 * np.cumsum(f), rtol=1e-5)
     # fixed supervisor with an unbounded K: the supervisor term is 0, not nan
     assert np.all(np.isfinite(np.asarray(R.theorem1_bound(2.0, 3.0, 0.5, np.inf, 0 * f))))
 
@@ -291,8 +283,7 @@ def test_constants_bound_and_convergence_formulas():
     labels_final = np.array([[[3, 4]] * 3, [[1, 0], [0, 1], [99, 99]]], np.float32)
     m = np.array([[1, 1, 1], [1, 1, 0]], np.float32)
     np.testing.assert_allclose(R.supervisor_convergence(labels_i, labels_final, m), [5.0, 1.0])
-    np.testing.assert_allclose(R.empirical_regret([3.0, 2.0, 1.0], [1.0, 1.0, 1.0]),
-                               [2.0, 3.0, 3.0])
+    np.testing.assert_allclose(R.empirical_regret([3.0, 2.0, 1.0], [1.0, 1.0, 1.0]), [2.0, 3.0, 3.0])
 
 
 # ---------------------------------------------------------------------- regret at every horizon
@@ -301,8 +292,9 @@ def _lstsq_first_n(states, labels, mask, n):
     x = np.concatenate([states[:n], np.ones(states[:n].shape[:-1] + (1,))], -1)
     w = mask[:n] / mask[:n].sum(1, keepdims=True)
     sw = np.sqrt(w).reshape(-1, 1)
-    theta = np.linalg.lstsq(sw * x.reshape(-1, x.shape[-1]),
-                            sw * labels[:n].reshape(-1, labels.shape[-1]), rcond=None)[0]
+    theta = np.linalg.lstsq(sw * x.reshape(-1, x.shape[-1]), sw * labels[:n].reshape(-1, labels.shape[-1]), rcond=None)[
+        0
+    ]
     resid = np.sum((x @ theta - labels[:n]) ** 2, -1)
     return theta, float(np.sum(w * resid))
 
@@ -319,9 +311,14 @@ def test_running_hindsight_is_the_minimiser_of_the_first_n_losses():
     for n in (1, 2, 5, 12):
         _, best = _lstsq_first_n(states, labels, mask, n)
         theta_n = jax.tree.map(lambda p: p[n - 1], thetas)
-        got = R.per_iteration_losses(linear_apply, theta_n, jnp.asarray(states[:n], jnp.float32),
-                                     jnp.asarray(labels[:n], jnp.float32),
-                                     jnp.asarray(mask[:n], jnp.float32), stacked=False)
+        got = R.per_iteration_losses(
+            linear_apply,
+            theta_n,
+            jnp.asarray(states[:n], jnp.float32),
+            jnp.asarray(labels[:n], jnp.float32),
+            jnp.asarray(mask[:n], jnp.float32),
+            stacked=False,
+        )
         np.testing.assert_allclose(float(jnp.sum(got)), best, rtol=1e-4, atol=1e-6)
 
 
@@ -336,16 +333,17 @@ def test_regret_known_answer_when_every_label_is_linear():
     thetas = R.running_hindsight_linear(states, labels, mask)
     np.testing.assert_allclose(thetas["W"], np.broadcast_to(TEACHER["W"], thetas["W"].shape), atol=1e-5)
     np.testing.assert_allclose(thetas["b"], np.broadcast_to(TEACHER["b"], thetas["b"].shape), atol=1e-5)
-    iterates = {"W": jnp.asarray(rng.normal(size=(n_it, A, O)), jnp.float32),
-                "b": jnp.zeros((n_it, A), jnp.float32)}
+    iterates = {"W": jnp.asarray(rng.normal(size=(n_it, A, O)), jnp.float32), "b": jnp.zeros((n_it, A), jnp.float32)}
     losses = R.per_iteration_losses(linear_apply, iterates, states, labels, mask)
-    hindsight = jax.vmap(lambda p: R.per_iteration_losses(linear_apply, p, states, labels, mask,
-                                                          stacked=False))(thetas)
+    hindsight = jax.vmap(lambda p: R.per_iteration_losses(linear_apply, p, states, labels, mask, stacked=False))(thetas)
     points = np.arange(1, n_it + 1)
-    np.testing.assert_allclose(R.regret_at_points(losses, hindsight, points), np.cumsum(losses),
-                               rtol=1e-5, atol=1e-5)
-    np.testing.assert_allclose(R.regret_at_points(losses, hindsight[np.array([1, 5])], [2, 6]),
-                               np.cumsum(np.asarray(losses))[[1, 5]], rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(R.regret_at_points(losses, hindsight, points), np.cumsum(losses), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(
+        R.regret_at_points(losses, hindsight[np.array([1, 5])], [2, 6]),
+        np.cumsum(np.asarray(losses))[[1, 5]],
+        rtol=1e-5,
+        atol=1e-5,
+    )
 
 
 def test_regret_points_and_sparse_growth_exponent():

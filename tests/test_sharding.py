@@ -14,6 +14,7 @@ CHILD = textwrap.dedent(
     import jax, jax.numpy as jnp, numpy as np
     from flax import struct
     import fitjax
+    fitjax.configure_cpu(cache=False)
     from fitjax.supervisor.cem import CEMConfig
     from fitjax.supervisor.planner import PlannerConfig, make_planner
     from fitjax.algorithms.sharding import make_mesh, sharded_relabel, sharded_seeds
@@ -79,12 +80,11 @@ CHILD = textwrap.dedent(
 
 def test_sharded_relabel_and_seeds_on_two_host_devices():
     env = dict(os.environ)
-    env.pop("FITJAX_NO_XLA_FLAGS", None)  # keep the package's XLA flags (fitjax appends them)
+    env.pop("FITJAX_NO_XLA_FLAGS", None)  # the child's configure_cpu() appends fitjax's flags
     flags = env.get("XLA_FLAGS", "").split()
     flags = [f for f in flags if not f.startswith("--xla_force_host_platform_device_count")]
     env["XLA_FLAGS"] = " ".join(flags + ["--xla_force_host_platform_device_count=2"])
     env["PYTHONPATH"] = os.pathsep.join([os.path.dirname(__file__), env.get("PYTHONPATH", "")])
-    proc = subprocess.run([sys.executable, "-c", CHILD], env=env, capture_output=True, text=True,
-                          timeout=300)
+    proc = subprocess.run([sys.executable, "-c", CHILD], env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
     assert "SHARDING_OK" in proc.stdout

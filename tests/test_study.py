@@ -23,8 +23,7 @@ def test_cells_of_the_full_study():
 
 def _fake_cell(root, task, algo, learner, seed, finals, iterations=4, preset="cpu", algorithm="2"):
     """A cell folder as the study writes it, from synthetic metrics."""
-    cfg = make_config(env=task, preset=preset, algo=algo, learner=learner or "linear",
-                      iterations=iterations)
+    cfg = make_config(env=task, preset=preset, algo=algo, learner=learner or "linear", iterations=iterations)
     cell = study.Cell(task, algo, learner if algo == "fit" else None, seed)
     folder = os.path.join(root, cell.name)
     os.makedirs(folder)
@@ -48,8 +47,9 @@ def _fake_cell(root, task, algo, learner, seed, finals, iterations=4, preset="cp
     if algo == "fit":
         n = list(range(1, iterations + 1))
         with open(os.path.join(folder, "regret.json"), "w") as f:
-            json.dump({"n": n, "regret": [float(np.sqrt(k)) for k in n], "growth_exponent": 0.5,
-                       "iterations": iterations}, f)
+            json.dump(
+                {"n": n, "regret": [float(np.sqrt(k)) for k in n], "growth_exponent": 0.5, "iterations": iterations}, f
+            )
     return cell
 
 
@@ -89,8 +89,7 @@ def test_versions_are_never_mixed_in_one_row(tmp_path):
         json.dump({"reacher": -150.0, "pusher": -120.0}, f)
     _fake_cell(out, "reacher", "fit", "linear", 0, {"learner": -40.0, "supervisor": -50.0})
     _fake_cell(out, "reacher", "pets", None, 0, {"pets": -50.0})
-    _fake_cell(out, "reacher", "fit", "linear", 1, {"learner": -30.0, "supervisor": -50.0},
-               algorithm="3")
+    _fake_cell(out, "reacher", "fit", "linear", 1, {"learner": -30.0, "supervisor": -50.0}, algorithm="3")
     study.render(out, ["reacher"], [0, 1])
     table = open(os.path.join(out, "table1.md")).read()
     assert table.count("## Preset") == 2  # algorithm versions 2 and 3
@@ -127,9 +126,28 @@ def test_bad_study_flags(capsys):
 @pytest.mark.slow  # two tiny cells end to end: ~3 min on 2 cores
 def test_study_runs_resumes_and_skips(tmp_path, capsys):
     out, runs_dir = str(tmp_path / "out"), str(tmp_path / "runs")
-    argv = ["table1", "--out", out, "--runs-dir", runs_dir, "--tasks", "cartpole", "--learners",
-            "linear", "--seeds", "0", "--preset", "smoke", "--iterations", "2", "--regret-states",
-            "4", "--", "--env-horizon", "12"]
+    argv = [
+        "table1",
+        "--out",
+        out,
+        "--runs-dir",
+        runs_dir,
+        "--tasks",
+        "cartpole",
+        "--learners",
+        "linear",
+        "--seeds",
+        "0",
+        "--preset",
+        "smoke",
+        "--iterations",
+        "2",
+        "--regret-states",
+        "4",
+        "--",
+        "--env-horizon",
+        "12",
+    ]
     assert study.main(argv) == 0
     text = capsys.readouterr().out
     assert "cartpole-fit-linear-s0: starting" in text and "cartpole-pets-s0: finished" in text

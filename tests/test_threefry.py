@@ -47,8 +47,9 @@ def test_typed_keys_and_other_prng_implementations():
     np.testing.assert_array_equal(threefry.normal(typed, (5, 4)), jax.random.normal(typed, (5, 4)))
     rbg = jax.random.key(3, impl="rbg")  # not Threefry: falls back to jax.random itself
     np.testing.assert_array_equal(threefry.normal(rbg, (5, 4)), jax.random.normal(rbg, (5, 4)))
-    np.testing.assert_array_equal(threefry.truncated_normal(rbg, -1.0, 1.0, (3,)),
-                                  jax.random.truncated_normal(rbg, -1.0, 1.0, (3,)))
+    np.testing.assert_array_equal(
+        threefry.truncated_normal(rbg, -1.0, 1.0, (3,)), jax.random.truncated_normal(rbg, -1.0, 1.0, (3,))
+    )
 
 
 def test_default_keys_take_the_straight_line_path():

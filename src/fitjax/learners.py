@@ -16,7 +16,8 @@ A learner is fitted on a fixed-capacity :class:`fitjax.core.buffer.Buffer` with 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable, NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -25,7 +26,7 @@ import optax
 from flax import struct
 
 from fitjax.core.buffer import Buffer, per_row_uniform
-from fitjax.core.stats import masked_mean, masked_mean_std  # noqa: F401  (re-exported)
+from fitjax.core.stats import masked_mean, masked_mean_std
 
 KINDS = ("linear", "mlp")
 
@@ -139,8 +140,7 @@ def _fit_metrics(apply, params, buffer: Buffer) -> dict:
 def _make_linear(config: LearnerConfig, obs_size: int, action_size: int):
     def init(key):
         del key
-        params = {"W": jnp.zeros((action_size, obs_size), jnp.float32),
-                  "b": jnp.zeros((action_size,), jnp.float32)}
+        params = {"W": jnp.zeros((action_size, obs_size), jnp.float32), "b": jnp.zeros((action_size,), jnp.float32)}
         return LearnerState(params=params, opt_state=None, num_fits=jnp.zeros((), jnp.int32))
 
     def fit(state, buffer, key):
@@ -163,8 +163,10 @@ def _make_mlp(config: LearnerConfig, obs_size: int, action_size: int, centre, ha
         # action range (zero torque), like the linear learner's zero init; a random output
         # layer times the half range saturated Reacher's actions (return about -4200).
         keys = jax.random.split(key, len(sizes) - 1)
-        layers = [{"w": init_w(k, (m, n), jnp.float32), "b": jnp.zeros((n,), jnp.float32)}
-                  for k, m, n in zip(keys, sizes[:-1], sizes[1:])]
+        layers = [
+            {"w": init_w(k, (m, n), jnp.float32), "b": jnp.zeros((n,), jnp.float32)}
+            for k, m, n in zip(keys, sizes[:-1], sizes[1:])
+        ]
         layers[-1]["w"] = jnp.zeros_like(layers[-1]["w"])
         return layers
 
@@ -179,10 +181,12 @@ def _make_mlp(config: LearnerConfig, obs_size: int, action_size: int, centre, ha
 
     def init(key):
         net = init_net(key)
-        params = {"net": net, "obs_mean": jnp.zeros((obs_size,), jnp.float32),
-                  "obs_std": jnp.ones((obs_size,), jnp.float32)}
-        return LearnerState(params=params, opt_state=optimizer.init(net),
-                            num_fits=jnp.zeros((), jnp.int32))
+        params = {
+            "net": net,
+            "obs_mean": jnp.zeros((obs_size,), jnp.float32),
+            "obs_std": jnp.ones((obs_size,), jnp.float32),
+        }
+        return LearnerState(params=params, opt_state=optimizer.init(net), num_fits=jnp.zeros((), jnp.int32))
 
     def fit(state, buffer, key):
         obs, label, mask = _valid_data(buffer)
@@ -230,8 +234,7 @@ def _make_mlp(config: LearnerConfig, obs_size: int, action_size: int, centre, ha
     return init, fit, apply
 
 
-def make_learner(config: LearnerConfig, obs_size: int, action_size: int,
-                 action_low, action_high) -> Learner:
+def make_learner(config: LearnerConfig, obs_size: int, action_size: int, action_low, action_high) -> Learner:
     """Build the learner ``config.kind`` for ``obs [O] -> action [A]`` within the bounds."""
     _check_kind(config.kind)
     low = np.broadcast_to(np.asarray(action_low, np.float32), (action_size,))
@@ -244,8 +247,7 @@ def make_learner(config: LearnerConfig, obs_size: int, action_size: int,
         finite = np.isfinite(low) & np.isfinite(high)
         centre = np.where(finite, (low + high) / 2, 0.0).astype(np.float32)
         half = np.where(finite & (high > low), (high - low) / 2, 1.0).astype(np.float32)
-        init, fit, apply = _make_mlp(config, obs_size, action_size, jnp.asarray(centre),
-                                     jnp.asarray(half))
+        init, fit, apply = _make_mlp(config, obs_size, action_size, jnp.asarray(centre), jnp.asarray(half))
     low_j, high_j = jnp.asarray(low), jnp.asarray(high)
 
     def act(params, obs, key):

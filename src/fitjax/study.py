@@ -39,7 +39,13 @@ import shutil
 import subprocess
 import sys
 import time
-from typing import Any, Iterable
+from collections.abc import Iterable
+from typing import Any
+
+from fitjax import envs
+from fitjax.algorithms import evaluation
+from fitjax.runs import read_metrics
+from fitjax.supervisor.presets import PRESETS
 
 PAPER_TABLE1 = {  # (learner, supervisor, PETS) final training returns after 100 iterations
     ("reacher", "linear"): (-34.70, -45.20, -44.08),
@@ -48,8 +54,7 @@ PAPER_TABLE1 = {  # (learner, supervisor, PETS) final training returns after 100
     ("pusher", "mlp"): (-70.48, -61.72, -59.41),
 }
 WITHIN = 0.16  # the paper's claim: FIT's learner within 16% of PETS
-COMPACT_FILES = ("metrics.jsonl", "config.json", "versions.json", "summary.json",
-                 "evaluation.json", "regret.json")
+COMPACT_FILES = ("metrics.jsonl", "config.json", "versions.json", "summary.json", "evaluation.json", "regret.json")
 BASELINES_FILE = "baselines.json"
 
 
@@ -67,12 +72,27 @@ class Cell:
         kind = f"fit-{self.learner}" if self.algo == "fit" else "pets"
         return f"{self.task}-{kind}-s{self.seed}"
 
-    def train_argv(self, preset: str, iterations: int, out: str, regret_states: int | None,
-                   extra: Iterable[str] = ()) -> list[str]:
+    def train_argv(
+        self, preset: str, iterations: int, out: str, regret_states: int | None, extra: Iterable[str] = ()
+    ) -> list[str]:
         """``train.py`` flags for this cell (``--resume`` is added by the caller)."""
-        argv = ["--env", self.task, "--algo", self.algo, "--preset", preset,
-                "--iterations", str(iterations), "--seed", str(self.seed), "--out", out,
-                "--checkpoint-every", "10", "--no-plot"]
+        argv = [
+            "--env",
+            self.task,
+            "--algo",
+            self.algo,
+            "--preset",
+            preset,
+            "--iterations",
+            str(iterations),
+            "--seed",
+            str(self.seed),
+            "--out",
+            out,
+            "--checkpoint-every",
+            "10",
+            "--no-plot",
+        ]
         if self.algo == "fit":
             argv += ["--learner", self.learner, "--regret"]
             if regret_states:
@@ -101,8 +121,7 @@ def version_key(config: dict, versions: dict) -> str:
     """What must agree for two cells to share a table: the run configuration without the
     algorithm, learner and seed, and the code's algorithm version."""
     shared = {k: v for k, v in config.items() if k not in ("algo", "learner")}
-    blob = json.dumps({"config": shared, "algorithm": versions.get("fitjax-algorithm", "?")},
-                      sort_keys=True)
+    blob = json.dumps({"config": shared, "algorithm": versions.get("fitjax-algorithm", "?")}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:10]
 
 
@@ -110,8 +129,6 @@ def load_cell(folder: str) -> dict | None:
     """A finished or partial cell's compact results, or None if it has no summary."""
     if not os.path.exists(os.path.join(folder, "summary.json")):
         return None
-    from fitjax.runs import read_metrics
-
     saved = _read_json(os.path.join(folder, "config.json"))
     versions_path = os.path.join(folder, "versions.json")
     versions = _read_json(versions_path) if os.path.exists(versions_path) else {}
@@ -184,15 +201,26 @@ def table_rows(cells: list[dict]) -> list[dict]:
         tasks = sorted({c["config"]["env"] for c in group}, key=lambda t: (t != "reacher", t))
         for task in tasks:
             pets = [c for c in group if c["config"]["env"] == task and c["config"]["algo"] == "pets"]
-            learners = sorted({c["config"]["learner"]["kind"] for c in group
-                               if c["config"]["env"] == task and c["config"]["algo"] == "fit"})
+            learners = sorted(
+                {
+                    c["config"]["learner"]["kind"]
+                    for c in group
+                    if c["config"]["env"] == task and c["config"]["algo"] == "fit"
+                }
+            )
             for learner in learners or ([None] if pets else []):
-                fit = [c for c in group if c["config"]["env"] == task and c["config"]["algo"] == "fit"
-                       and c["config"]["learner"]["kind"] == learner]
+                fit = [
+                    c
+                    for c in group
+                    if c["config"]["env"] == task
+                    and c["config"]["algo"] == "fit"
+                    and c["config"]["learner"]["kind"] == learner
+                ]
                 row = {
-                    "version": version, "task": task, "learner": learner,
-                    "section": (group[0]["config"]["preset"], group[0]["config"]["iterations"],
-                                group[0]["algorithm"]),
+                    "version": version,
+                    "task": task,
+                    "learner": learner,
+                    "section": (group[0]["config"]["preset"], group[0]["config"]["iterations"], group[0]["algorithm"]),
                     "preset": group[0]["config"]["preset"],
                     "iterations": group[0]["config"]["iterations"],
                     "commits": sorted({c["commit"][:8] for c in fit + pets}),
@@ -201,10 +229,8 @@ def table_rows(cells: list[dict]) -> list[dict]:
                     "learner_return": _mean_std([_final(c, "learner") for c in fit]),
                     "supervisor_return": _mean_std([_final(c, "supervisor") for c in fit]),
                     "pets_return": _mean_std([_final(c, "pets") for c in pets]),
-                    "learner_distance": _mean_std([_final(c, "learner", "final_distance_mean")
-                                                   for c in fit]),
-                    "pets_distance": _mean_std([_final(c, "pets", "final_distance_mean")
-                                                for c in pets]),
+                    "learner_distance": _mean_std([_final(c, "learner", "final_distance_mean") for c in fit]),
+                    "pets_distance": _mean_std([_final(c, "pets", "final_distance_mean") for c in pets]),
                     "paper": PAPER_TABLE1.get((task, learner)),
                 }
                 rows.append(row)
@@ -217,23 +243,31 @@ def within_claim(learner: float, pets: float, within: float = WITHIN) -> bool:
 
 
 def render_table(rows: list[dict]) -> str:
-    lines = ["# Table 1: final returns after the last iteration", "",
-             "Mean ± std over seeds (seeds finished in brackets) of the evaluation after the last "
-             "iteration (`fitjax.algorithms.evaluation`: the learner on 5 fixed episodes, the supervisor "
-             "and PETS's controller on the first 3 of them). Ratio: learner / PETS (returns are "
-             "negative: < 1 means the learner is better). Within 16%: the learner's return is at "
-             "most 16% worse than PETS's (the paper's claim).", ""]
+    lines = [
+        "# Table 1: final returns after the last iteration",
+        "",
+        "Mean ± std over seeds (seeds finished in brackets) of the evaluation after the last "
+        "iteration (`fitjax.algorithms.evaluation`: the learner on 5 fixed episodes, the supervisor "
+        "and PETS's controller on the first 3 of them). Ratio: learner / PETS (returns are "
+        "negative: < 1 means the learner is better). Within 16%: the learner's return is at "
+        "most 16% worse than PETS's (the paper's claim).",
+        "",
+    ]
     for section in sorted(dict.fromkeys(r["section"] for r in rows)):
         vrows = [r for r in rows if r["section"] == section]
         commits = sorted({c for r in vrows for c in r["commits"]})
-        lines += [f"## Preset `{section[0]}`, {section[1]} iterations, algorithm version "
-                  f"{section[2]} (commits {', '.join(commits)})", "",
-                  "Rows of one task and learner with different configurations are never "
-                  "averaged together: each configuration (column *config*) is its own row.", "",
-                  "| task | learner | config | paper: learner / supervisor / PETS | ours: learner | "
-                  "ours: supervisor | ours: PETS | learner / PETS (paper) | within 16% (paper) | "
-                  "final distance m: learner / PETS |",
-                  "|---|---|---|---|---:|---:|---:|---:|---|---|"]
+        lines += [
+            f"## Preset `{section[0]}`, {section[1]} iterations, algorithm version "
+            f"{section[2]} (commits {', '.join(commits)})",
+            "",
+            "Rows of one task and learner with different configurations are never "
+            "averaged together: each configuration (column *config*) is its own row.",
+            "",
+            "| task | learner | config | paper: learner / supervisor / PETS | ours: learner | "
+            "ours: supervisor | ours: PETS | learner / PETS (paper) | within 16% (paper) | "
+            "final distance m: learner / PETS |",
+            "|---|---|---|---|---:|---:|---:|---:|---|---|",
+        ]
         for r in vrows:
             paper = r["paper"]
             paper_txt = " / ".join(f"{v:.2f}" for v in paper) if paper else "—"
@@ -250,7 +284,8 @@ def render_table(rows: list[dict]) -> str:
                 f"| {r['task']} | {r['learner'] or '—'} | {r['version']} | {paper_txt} | "
                 f"{_fmt(r['learner_return'], len(r['fit_seeds']))} | "
                 f"{_fmt(r['supervisor_return'], len(r['fit_seeds']))} | "
-                f"{_fmt(r['pets_return'], len(r['pets_seeds']))} | {ratio} | {claim} | {dist} |")
+                f"{_fmt(r['pets_return'], len(r['pets_seeds']))} | {ratio} | {claim} | {dist} |"
+            )
         lines.append("")
     if not rows:
         lines.append("No cell has finished yet.")
@@ -262,16 +297,25 @@ def study_summary(cells: list[dict]) -> list[dict]:
     out = []
     for c in sorted(cells, key=lambda c: c["name"]):
         s = c["summary"]
-        out.append({
-            "cell": c["name"], "task": c["config"]["env"], "algo": c["config"]["algo"],
-            "learner": c["config"]["learner"]["kind"] if c["config"]["algo"] == "fit" else None,
-            "seed": c["seed"], "preset": c["config"]["preset"], "version": c["version"],
-            "iterations": s.get("iterations"), "iterations_completed": s.get("iterations_completed"),
-            "finished": s.get("finished"), "final": s.get("final"),
-            "train_seconds": s.get("train_seconds"), "commit": c["commit"],
-            "regret_final": c["regret"]["regret"][-1] if c["regret"] else None,
-            "regret_growth_exponent": c["regret"]["growth_exponent"] if c["regret"] else None,
-        })
+        out.append(
+            {
+                "cell": c["name"],
+                "task": c["config"]["env"],
+                "algo": c["config"]["algo"],
+                "learner": c["config"]["learner"]["kind"] if c["config"]["algo"] == "fit" else None,
+                "seed": c["seed"],
+                "preset": c["config"]["preset"],
+                "version": c["version"],
+                "iterations": s.get("iterations"),
+                "iterations_completed": s.get("iterations_completed"),
+                "finished": s.get("finished"),
+                "final": s.get("final"),
+                "train_seconds": s.get("train_seconds"),
+                "commit": c["commit"],
+                "regret_final": c["regret"]["regret"][-1] if c["regret"] else None,
+                "regret_growth_exponent": c["regret"]["growth_exponent"] if c["regret"] else None,
+            }
+        )
     return out
 
 
@@ -288,18 +332,29 @@ def _curve(cells: list[dict], key: str):
 
 
 def _draw_curves(ax, cells: list[dict], task: str, learner: str, baseline: float | None) -> None:
-    fit = [c for c in cells if c["config"]["env"] == task and c["config"]["algo"] == "fit"
-           and c["config"]["learner"]["kind"] == learner]
+    fit = [
+        c
+        for c in cells
+        if c["config"]["env"] == task and c["config"]["algo"] == "fit" and c["config"]["learner"]["kind"] == learner
+    ]
     pets = [c for c in cells if c["config"]["env"] == task and c["config"]["algo"] == "pets"]
-    styles = (("learner_return", fit, "learner", "C0"), ("supervisor_return", fit, "supervisor", "C1"),
-              ("pets_return", pets, "PETS", "C2"))
+    styles = (
+        ("learner_return", fit, "learner", "C0"),
+        ("supervisor_return", fit, "supervisor", "C1"),
+        ("pets_return", pets, "PETS", "C2"),
+    )
     for key, group, label, color in styles:
         curve = _curve(group, key) if group else None
         if curve is None:
             continue
         x, mean, lo, hi = curve
-        ax.plot(x, mean, color=color, marker="." if x.size < 30 else None,
-                label=f"{label} ({len(group)} seed{'s' * (len(group) != 1)})")
+        ax.plot(
+            x,
+            mean,
+            color=color,
+            marker="." if x.size < 30 else None,
+            label=f"{label} ({len(group)} seed{'s' * (len(group) != 1)})",
+        )
         ax.fill_between(x, lo, hi, color=color, alpha=0.2)
     paper = PAPER_TABLE1.get((task, learner))
     if paper:
@@ -318,8 +373,14 @@ def _draw_curves(ax, cells: list[dict], task: str, learner: str, baseline: float
 def _draw_regret(ax, cells: list[dict], task: str) -> None:
     import numpy as np
 
-    fit = [c for c in cells if c["config"]["env"] == task and c["config"]["algo"] == "fit"
-           and c["config"]["learner"]["kind"] == "linear" and c["regret"]]
+    fit = [
+        c
+        for c in cells
+        if c["config"]["env"] == task
+        and c["config"]["algo"] == "fit"
+        and c["config"]["learner"]["kind"] == "linear"
+        and c["regret"]
+    ]
     ax.set_title(f"Empirical regret of FIT on {task.capitalize()} (linear learner)")
     ax.set_xlabel("iteration n")
     ax.set_ylabel("Regret$_n$")
@@ -331,8 +392,12 @@ def _draw_regret(ax, cells: list[dict], task: str) -> None:
     same = [c for c in fit if c["regret"]["n"] == list(n)]
     vals = np.asarray([c["regret"]["regret"] for c in same])
     exps = [c["regret"]["growth_exponent"] for c in same]
-    ax.plot(n, vals.mean(0), label=f"mean of {len(same)} seed{'s' * (len(same) != 1)} "
-                                   f"(growth exponents {', '.join(f'{e:.2f}' for e in exps)})")
+    ax.plot(
+        n,
+        vals.mean(0),
+        label=f"mean of {len(same)} seed{'s' * (len(same) != 1)} "
+        f"(growth exponents {', '.join(f'{e:.2f}' for e in exps)})",
+    )
     ax.fill_between(n, vals.min(0), vals.max(0), alpha=0.2)
     ax.plot(n, vals.mean(0)[-1] * n / n[-1], ":", color="gray", label="linear reference")
     ax.legend(fontsize=7)
@@ -349,6 +414,7 @@ def render_figures(cells: list[dict], out_dir: str, baselines: dict) -> list[str
     if len(versions) > 1:  # figures show the version with most cells (the table shows all)
         main_version = max(versions, key=lambda v: sum(c["version"] == v for c in finished))
         finished = [c for c in finished if c["version"] == main_version]
+
     def save(fig, title, name):
         fig.suptitle(title)
         fig.tight_layout()
@@ -361,8 +427,7 @@ def render_figures(cells: list[dict], out_dir: str, baselines: dict) -> list[str
         _draw_regret(ax, finished, task)
     for ax, task in zip(axes[1], ("reacher", "pusher")):
         _draw_curves(ax, finished, task, "linear", baselines.get(task))
-    paths = [save(fig, "Figure 1: FIT with a linear learner (a, b: regret; c, d: returns)",
-                  "figure1.png")]
+    paths = [save(fig, "Figure 1: FIT with a linear learner (a, b: regret; c, d: returns)", "figure1.png")]
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.3))
     for ax, task in zip(axes, ("reacher", "pusher")):
         _draw_curves(ax, finished, task, "mlp", baselines.get(task))
@@ -370,8 +435,7 @@ def render_figures(cells: list[dict], out_dir: str, baselines: dict) -> list[str
     return paths
 
 
-def zero_action_baselines(out_dir: str, tasks: Iterable[str], seeds: Iterable[int],
-                          episodes: int = 5) -> dict:
+def zero_action_baselines(out_dir: str, tasks: Iterable[str], seeds: Iterable[int], episodes: int = 5) -> dict:
     """Mean zero-action return on each seed's evaluation episodes, cached in baselines.json."""
     path = os.path.join(out_dir, BASELINES_FILE)
     cached = _read_json(path) if os.path.exists(path) else {}
@@ -380,19 +444,13 @@ def zero_action_baselines(out_dir: str, tasks: Iterable[str], seeds: Iterable[in
         import jax
         import jax.numpy as jnp
 
-        from fitjax import envs
-
-        from fitjax.algorithms import evaluation
-
         for task in missing:
             env = envs.make(task)
-            zero = lambda p, obs, k, a=env.action_size: jnp.zeros((a,), jnp.float32)  # noqa: E731
+            zero = lambda p, obs, k, a=env.action_size: jnp.zeros((a,), jnp.float32)
             returns = []
             for seed in seeds:
-                resets = evaluation.reset_keys(evaluation.evaluation_key(jax.random.PRNGKey(seed)),
-                                               episodes)
-                traj = jax.jit(lambda r: evaluation.policy_episodes(
-                    env, zero, None, r, jax.random.PRNGKey(0)))(resets)
+                resets = evaluation.reset_keys(evaluation.evaluation_key(jax.random.PRNGKey(seed)), episodes)
+                traj = jax.jit(lambda r: evaluation.policy_episodes(env, zero, None, r, jax.random.PRNGKey(0)))(resets)
                 returns.append(float(traj.returns.mean()))
             cached[task] = sum(returns) / len(returns)
         os.makedirs(out_dir, exist_ok=True)
@@ -416,11 +474,9 @@ def render(out_dir: str, tasks: Iterable[str], seeds: Iterable[int]) -> dict:
         f.write(render_table(rows))
     with open(os.path.join(out_dir, "summary.json"), "w") as f:
         json.dump(study_summary(cells), f, indent=2)
-    baselines = zero_action_baselines(out_dir, [t for t in tasks if t in ("reacher", "pusher")]
-                                      or list(tasks), seeds)
+    baselines = zero_action_baselines(out_dir, [t for t in tasks if t in ("reacher", "pusher")] or list(tasks), seeds)
     render_figures(cells, out_dir, baselines)
-    return {"cells": len(cells), "finished": sum(bool(c["summary"].get("finished")) for c in cells),
-            "rows": rows}
+    return {"cells": len(cells), "finished": sum(bool(c["summary"].get("finished")) for c in cells), "rows": rows}
 
 
 # ------------------------------------------------------------------------ running
@@ -462,12 +518,14 @@ def run_cells(cells: list[Cell], args, extra: list[str]) -> int:
                 first = (slot % args.jobs) * per_job
                 cpus = set(range(first, min(cores, first + per_job)))
             slot += 1
-            print(f"[study] {cell.name}: {'resuming' if '--resume' in argv else 'starting'} "
-                  f"({len(todo) - len(queue)}/{len(todo)}; {eta(len(queue) + len(running) + 1)})",
-                  flush=True)
+            print(
+                f"[study] {cell.name}: {'resuming' if '--resume' in argv else 'starting'} "
+                f"({len(todo) - len(queue)}/{len(todo)}; {eta(len(queue) + len(running) + 1)})",
+                flush=True,
+            )
             proc = subprocess.Popen(
-                _train_command(argv),
-                preexec_fn=(lambda c=cpus: os.sched_setaffinity(0, c)) if cpus else None)
+                _train_command(argv), preexec_fn=(lambda c=cpus: os.sched_setaffinity(0, c)) if cpus else None
+            )
             running.append((cell, proc, time.perf_counter()))
         time.sleep(1.0)
         for item in list(running):
@@ -478,44 +536,60 @@ def run_cells(cells: list[Cell], args, extra: list[str]) -> int:
             run_dir = os.path.join(args.runs_dir, cell.name)
             if proc.returncode != 0:
                 failures += 1
-                print(f"[study] {cell.name}: FAILED (train.py exit {proc.returncode}); its run "
-                      f"folder {run_dir} is kept, rerun the study to resume it", flush=True)
+                print(
+                    f"[study] {cell.name}: FAILED (train.py exit {proc.returncode}); its run "
+                    f"folder {run_dir} is kept, rerun the study to resume it",
+                    flush=True,
+                )
                 continue
             durations.append(time.perf_counter() - started)
             copied = collect(run_dir, os.path.join(args.out, cell.name))
             render(args.out, args.tasks, args.seeds)
-            print(f"[study] {cell.name}: finished in {durations[-1] / 60:.1f} min; copied "
-                  f"{', '.join(copied)}; rendered table1.md, figures, summary.json "
-                  f"({eta(len(queue) + len(running))})", flush=True)
+            print(
+                f"[study] {cell.name}: finished in {durations[-1] / 60:.1f} min; copied "
+                f"{', '.join(copied)}; rendered table1.md, figures, summary.json "
+                f"({eta(len(queue) + len(running))})",
+                flush=True,
+            )
     return 1 if failures else 0
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from fitjax import envs
-    from fitjax.supervisor.presets import PRESETS
-
-    p = argparse.ArgumentParser(prog="python -m fitjax.study", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="python -m fitjax.study", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = p.add_subparsers(dest="study", required=True)
     t = sub.add_parser("table1", help="Table 1 and Figures 1-2 of the paper")
-    t.add_argument("--out", default="benchmarks/results/table1",
-                   help="compact results, table and figures (default: %(default)s)")
-    t.add_argument("--runs-dir", default=os.path.join("runs", "table1"),
-                   help="full run folders with checkpoints (default: %(default)s)")
+    t.add_argument(
+        "--out", default="benchmarks/results/table1", help="compact results, table and figures (default: %(default)s)"
+    )
+    t.add_argument(
+        "--runs-dir",
+        default=os.path.join("runs", "table1"),
+        help="full run folders with checkpoints (default: %(default)s)",
+    )
     t.add_argument("--tasks", nargs="+", default=["reacher", "pusher"], choices=envs.names())
     t.add_argument("--learners", nargs="+", default=["linear", "mlp"], choices=["linear", "mlp"])
     t.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     t.add_argument("--preset", default="cpu", choices=list(PRESETS))
     t.add_argument("--iterations", type=int, default=100)
-    t.add_argument("--jobs", type=int, default=1,
-                   help="cells run in parallel, each pinned to cores/jobs cores (default: 1)")
-    t.add_argument("--regret-states", type=int, default=30,
-                   help="states per iteration the final supervisor relabels for the regret "
-                        "(default: %(default)s; 0: all)")
-    t.add_argument("--render-only", action="store_true",
-                   help="only render table1.md, the figures and summary.json from --out")
-    t.add_argument("extra", nargs=argparse.REMAINDER,
-                   help="after --: more train.py flags for every cell (e.g. -- --env-horizon 50)")
+    t.add_argument(
+        "--jobs", type=int, default=1, help="cells run in parallel, each pinned to cores/jobs cores (default: 1)"
+    )
+    t.add_argument(
+        "--regret-states",
+        type=int,
+        default=30,
+        help="states per iteration the final supervisor relabels for the regret (default: %(default)s; 0: all)",
+    )
+    t.add_argument(
+        "--render-only", action="store_true", help="only render table1.md, the figures and summary.json from --out"
+    )
+    t.add_argument(
+        "extra",
+        nargs=argparse.REMAINDER,
+        help="after --: more train.py flags for every cell (e.g. -- --env-horizon 50)",
+    )
     return p
 
 
@@ -523,8 +597,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     extra = [a for a in args.extra if a != "--"]
     if args.iterations < 1 or args.jobs < 1 or args.regret_states < 0:
-        print("study: error: --iterations and --jobs must be >= 1, --regret-states >= 0",
-              file=sys.stderr)
+        print("study: error: --iterations and --jobs must be >= 1, --regret-states >= 0", file=sys.stderr)
         return 2
     args.regret_states = args.regret_states or None
     if not args.render_only:
@@ -532,8 +605,10 @@ def main(argv=None) -> int:
     else:
         code = 0
     result = render(args.out, args.tasks, args.seeds)
-    print(f"[study] {result['finished']} of {result['cells']} cell(s) in {args.out} finished; "
-          f"wrote table1.md, figure1.png, figure2.png, summary.json")
+    print(
+        f"[study] {result['finished']} of {result['cells']} cell(s) in {args.out} finished; "
+        f"wrote table1.md, figure1.png, figure2.png, summary.json"
+    )
     return code
 
 

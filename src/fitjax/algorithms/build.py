@@ -5,7 +5,7 @@ so a run folder's ``config.json`` rebuilds exactly the functions that wrote it."
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 from fitjax import envs
 from fitjax.algorithms.config import RunConfig

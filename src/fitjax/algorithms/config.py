@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Iterable
 from typing import Any
 
-from fitjax.supervisor.cem import CEMConfig
-from fitjax.supervisor.ensemble import EnsembleConfig
+from fitjax import envs
 from fitjax.learners import LearnerConfig
+from fitjax.supervisor.cem import CEMConfig
+from fitjax.supervisor.model import check_particles
+from fitjax.supervisor.network import EnsembleConfig
 from fitjax.supervisor.planner import PlannerConfig
 from fitjax.supervisor.presets import get_preset
 
@@ -47,7 +50,7 @@ class RunConfig:
     eval_supervisor_episodes: int = 3
     env_overrides: tuple[tuple[str, Any], ...] = ()
 
-    def validate(self) -> "RunConfig":
+    def validate(self) -> RunConfig:
         problems = []
         if self.algo not in ALGOS:
             problems.append(f"unknown algo {self.algo!r} (choose from {', '.join(ALGOS)})")
@@ -64,15 +67,16 @@ class RunConfig:
         for name in ("eval_every", "eval_supervisor_every"):
             if getattr(self, name) < 0:
                 problems.append(f"{name} must be >= 0, got {getattr(self, name)}")
-        for name, every in (("eval_episodes", self.eval_every),
-                            ("eval_supervisor_episodes", self.eval_supervisor_every)):
+        for name, every in (
+            ("eval_episodes", self.eval_every),
+            ("eval_supervisor_episodes", self.eval_supervisor_every),
+        ):
             if every and getattr(self, name) < 1:
                 problems.append(f"{name} must be >= 1 when evaluating, got {getattr(self, name)}")
-        if self.planner.num_particles % self.ensemble.num_members:
-            problems.append(
-                f"num_particles ({self.planner.num_particles}) must be a multiple of "
-                f"num_members ({self.ensemble.num_members}) for TS-inf"
-            )
+        try:
+            check_particles(self.planner.num_particles, self.ensemble.num_members)
+        except ValueError as err:
+            problems.append(str(err))
         if problems:
             raise ValueError("invalid configuration: " + "; ".join(problems))
         return self
@@ -81,11 +85,15 @@ class RunConfig:
         return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True)
 
 
-def make_config(env: str = "reacher", preset: str = "cpu", algo: str = "fit",
-                learner: str = "linear", iterations: int = 100, **overrides) -> RunConfig:
+def make_config(
+    env: str = "reacher",
+    preset: str = "cpu",
+    algo: str = "fit",
+    learner: str = "linear",
+    iterations: int = RunConfig.iterations,
+    **overrides,
+) -> RunConfig:
     """A RunConfig from a named preset; ``overrides`` replace RunConfig fields."""
-    from fitjax import envs
-
     envs.env_class(env)  # clear error for an unknown env
     p = get_preset(preset, env)
     learner_cfg = overrides.pop("learner_config", None) or LearnerConfig(kind=learner)
@@ -93,9 +101,16 @@ def make_config(env: str = "reacher", preset: str = "cpu", algo: str = "fit",
     unknown = sorted(set(overrides) - fields)
     if unknown:
         raise ValueError(f"unknown run option(s) {unknown}; valid: {sorted(fields)}")
-    cfg = RunConfig(env=env, algo=algo, preset=preset, iterations=iterations,
-                    learner=learner_cfg, ensemble=p.ensemble, planner=p.planner,
-                    random_rollouts=p.random_rollouts)
+    cfg = RunConfig(
+        env=env,
+        algo=algo,
+        preset=preset,
+        iterations=iterations,
+        learner=learner_cfg,
+        ensemble=p.ensemble,
+        planner=p.planner,
+        random_rollouts=p.random_rollouts,
+    )
     return dataclasses.replace(cfg, **overrides).validate()
 
 
@@ -115,3 +130,100 @@ def config_from_dict(d: dict) -> RunConfig:
         env_overrides=tuple(tuple(x) for x in d.get("env_overrides", ())),
     )
     return RunConfig(**d)
+
+
+# ------------------------------------------------------------------ dotted overrides
+
+
+def setting_paths(config: Any, prefix: str = "") -> list[tuple[str, Any]]:
+    """Every leaf setting of a (nested) config dataclass as ``(dotted path, value)``, in field
+    order: ``("planner.cem.population", 400)``, ..."""
+    out = []
+    for field in dataclasses.fields(config):
+        value = getattr(config, field.name)
+        path = prefix + field.name
+        if dataclasses.is_dataclass(value):
+            out += setting_paths(value, path + ".")
+        else:
+            out.append((path, value))
+    return out
+
+
+def _parse_value(text: str) -> Any:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text  # a bare string: kind=mlp, label_start=sequential
+
+
+def _coerce(path: str, current: Any, value: Any, raw: str) -> Any:
+    """``value`` as the type of the setting's ``current`` value, or a ValueError naming it."""
+
+    def wrong(kind: str):
+        return ValueError(f"--set {path}={raw}: {path} takes {kind} (now {current!r})")
+
+    if isinstance(current, bool):
+        if not isinstance(value, bool):
+            raise wrong("true or false")
+        return value
+    if isinstance(current, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise wrong("an integer")
+        return value
+    if isinstance(current, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise wrong("a number")
+        return float(value)
+    if isinstance(current, str):
+        return raw
+    if isinstance(current, tuple):
+        if not isinstance(value, list):
+            raise wrong("a JSON list, e.g. [200,200]")
+        return tuple(tuple(v) if isinstance(v, list) else v for v in value)
+    if current is None:
+        if value is None:
+            return None
+        raise ValueError(f"--set {path}={raw}: {path} is unset (None) and has no simple type; set its fields instead")
+    raise wrong(type(current).__name__)
+
+
+def _set_path(config: Any, parts: list[str], value_text: str, path: str) -> Any:
+    names = {f.name for f in dataclasses.fields(config)}
+    head = parts[0]
+    if head not in names:
+        raise ValueError(
+            f"--set {path}: {type(config).__name__} has no setting {head!r}; settings: {', '.join(sorted(names))}"
+        )
+    current = getattr(config, head)
+    if len(parts) == 1:
+        if dataclasses.is_dataclass(current):
+            raise ValueError(
+                f"--set {path}: {path} is a group of settings; set one of its "
+                f"fields ({', '.join(f.name for f in dataclasses.fields(current))})"
+            )
+        new = _coerce(path, current, _parse_value(value_text), value_text)
+    elif dataclasses.is_dataclass(current):
+        new = _set_path(current, parts[1:], value_text, path)
+    elif current is None:
+        raise ValueError(
+            f"--set {path}: {'.'.join(path.split('.')[: -len(parts) + 1])} is unset "
+            f"(None: the default applies); it cannot take a field"
+        )
+    else:
+        raise ValueError(f"--set {path}: {head} is a single setting, not a group")
+    return dataclasses.replace(config, **{head: new})
+
+
+def apply_overrides(config: RunConfig, assignments: Iterable[str]) -> RunConfig:
+    """``config`` with dotted ``path=value`` assignments applied, in order, then validated:
+    ``planner.cem.population=200``, ``ensemble.hidden_sizes=[200,200]``,
+    ``learner.kind=mlp``. Values are JSON (numbers, true/false, null, lists) or bare strings,
+    and must match the type of the setting they replace; any path :func:`setting_paths` lists
+    can be set. Errors name the assignment."""
+    for assignment in assignments:
+        path, sep, value_text = assignment.partition("=")
+        path = path.strip()
+        if not sep or not path:
+            raise ValueError(f"--set {assignment!r}: expected PATH=VALUE, e.g. planner.cem.population=200")
+        config = _set_path(config, path.split("."), value_text.strip(), path)
+    return config.validate()

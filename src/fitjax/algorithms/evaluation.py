@@ -15,7 +15,7 @@ not evaluated report NaN (``None`` in ``metrics.jsonl``).
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
@@ -53,8 +53,7 @@ def mpc_episodes(planner, model, resets: jax.Array, key: jax.Array) -> Trajector
 
 def summary(env, traj: Trajectory, who: str, success_radius: float | None = None) -> dict:
     """The protocol's metrics (module docstring) of a batch of episodes ``traj [E, H, ...]``."""
-    radius = getattr(env, "success_radius", DEFAULT_SUCCESS_RADIUS) if success_radius is None \
-        else success_radius
+    radius = getattr(env, "success_radius", DEFAULT_SUCCESS_RADIUS) if success_radius is None else success_radius
     returns = traj.returns.astype(jnp.float32)
     distance = env.goal_distance(traj.next_obs[:, -1]).astype(jnp.float32)
     return {

@@ -25,20 +25,27 @@ vmapped runs set ``eval_supervisor_every=0`` and evaluate with
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 
 from fitjax.algorithms import evaluation
-from fitjax.core.buffer import Buffer, buffer_add, buffer_init, buffer_set
 from fitjax.algorithms.config import RunConfig
-from fitjax.supervisor.ensemble import EnsembleState
-from fitjax.learners import LearnerState, make_learner
+from fitjax.core.buffer import Buffer, buffer_add, buffer_init, buffer_set
 from fitjax.core.rollout import batched_episodes
 from fitjax.core.stats import nonfinite
-from fitjax.supervisor import Supervisor, add_transitions, make_supervisor, row_keys, supervisor_label_key
+from fitjax.learners import LearnerState, make_learner
+from fitjax.supervisor import (
+    Supervisor,
+    add_transitions,
+    make_supervisor,
+    row_keys,
+    supervisor_label_key,
+)
+from fitjax.supervisor.network import EnsembleState
 
 
 @struct.dataclass
@@ -71,8 +78,7 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
     ``step(state) -> (state, metrics)``; both pure, no I/O."""
     config.validate()
     sup: Supervisor = make_supervisor(env, config.ensemble, config.planner)
-    learner = make_learner(config.learner, env.observation_size, env.action_size,
-                           env.action_low, env.action_high)
+    learner = make_learner(config.learner, env.observation_size, env.action_size, env.action_low, env.action_high)
     horizon, rollouts = env.horizon, config.rollouts_per_iteration
     per_iteration = horizon * rollouts
     dagger_capacity = config.iterations * per_iteration
@@ -85,8 +91,9 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
         if not mixing:
             return action
         coin_key, plan_key = jax.random.split(key)
-        init_mean = jnp.broadcast_to((jnp.asarray(env.action_low) + jnp.asarray(env.action_high)) / 2,
-                                     (config.planner.horizon, env.action_size))
+        init_mean = jnp.broadcast_to(
+            (jnp.asarray(env.action_low) + jnp.asarray(env.action_high)) / 2, (config.planner.horizon, env.action_size)
+        )
         use_supervisor = jax.random.uniform(coin_key) < beta
         return jax.lax.cond(
             use_supervisor,
@@ -100,8 +107,10 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
         actions = jax.vmap(jax.vmap(lambda o: learner.act(learner_params, o, None)))(obs)
         return sup.planner.label_trajectories(model, obs, actions, keys)
 
-    num_resets = max(config.eval_episodes if config.eval_every else 0,
-                     config.eval_supervisor_episodes if config.eval_supervisor_every else 0)
+    num_resets = max(
+        config.eval_episodes if config.eval_every else 0,
+        config.eval_supervisor_episodes if config.eval_supervisor_every else 0,
+    )
 
     def init(key: jax.Array) -> FitState:
         eval_key = evaluation.evaluation_key(key)
@@ -116,10 +125,18 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
             lambda p: jnp.zeros((config.iterations, *jnp.shape(p)), jnp.asarray(p).dtype),
             learner_state.params,
         )
-        return FitState(key=key, iteration=jnp.zeros((), jnp.int32), learner=learner_state,
-                        ensemble=ensemble_state, labeller=labeller_state(ensemble_state),
-                        transitions=transitions, dagger=dagger, learner_history=history,
-                        label_key=label_key, eval_key=eval_key)
+        return FitState(
+            key=key,
+            iteration=jnp.zeros((), jnp.int32),
+            learner=learner_state,
+            ensemble=ensemble_state,
+            labeller=labeller_state(ensemble_state),
+            transitions=transitions,
+            dagger=dagger,
+            learner_history=history,
+            label_key=label_key,
+            eval_key=eval_key,
+        )
 
     def step(state: FitState) -> tuple[FitState, dict]:
         # two slots once held the label keys (now per row, from label_key): kept so that the
@@ -130,25 +147,25 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
         beta = config.beta * config.beta_decay ** i.astype(jnp.float32)
 
         # 1. roll out the learner (optionally mixing in supervisor actions, DAgger beta)
-        traj = batched_episodes(env, collection_policy, (state.learner.params, model, beta),
-                                roll_key, rollouts)
+        traj = batched_episodes(env, collection_policy, (state.learner.params, model, beta), roll_key, rollouts)
         history = jax.tree.map(
             lambda h, p: jax.lax.dynamic_update_index_in_dim(h, p, jnp.minimum(i, config.iterations - 1), 0),
-            state.learner_history, state.learner.params,
+            state.learner_history,
+            state.learner.params,
         )
         # 2. the supervisor labels every visited state in one batched call (each plan started
         # as config.planner.label_start says: from scratch, from theta_i's own actions, or
         # from MPC's shifted plan along the trajectory)
         states = _flat(traj.obs)
         rows = i * per_iteration + jnp.arange(per_iteration)
-        labels = _flat(label(model, state.learner.params, traj.obs,
-                             row_keys(state.label_key, rows).reshape(rollouts, horizon, -1)))
+        labels = _flat(
+            label(model, state.learner.params, traj.obs, row_keys(state.label_key, rows).reshape(rollouts, horizon, -1))
+        )
         dagger = buffer_add(state.dagger, {"obs": states, "label": labels, "first_label": labels})
         if config.refresh_labels:
             episodes = dagger_capacity // horizon
             keys = row_keys(state.label_key, jnp.arange(dagger_capacity)).reshape(episodes, horizon, -1)
-            refreshed = label(model, state.learner.params,
-                              dagger.data["obs"].reshape(episodes, horizon, -1), keys)
+            refreshed = label(model, state.learner.params, dagger.data["obs"].reshape(episodes, horizon, -1), keys)
             dagger = buffer_set(dagger, "label", _flat(refreshed))
         # 3. refit the learner on the aggregate
         learner_state, learner_metrics = learner.fit(state.learner, dagger, fit_key)
@@ -157,13 +174,22 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
         ensemble_state, model_metrics = sup.ensemble.train(state.ensemble, transitions, train_key)
 
         # 5. evaluate theta_{i+1} and psi_{i+1} on the run's fixed evaluation episodes
-        evals = evaluate(learner_state.params, sup.ensemble.dynamics_model(ensemble_state),
-                         state.eval_key, eval_key, i + 1)
+        evals = evaluate(
+            learner_state.params, sup.ensemble.dynamics_model(ensemble_state), state.eval_key, eval_key, i + 1
+        )
 
-        new_state = FitState(key=key, iteration=i + 1, learner=learner_state,
-                             ensemble=ensemble_state, labeller=labeller_state(state.ensemble),
-                             transitions=transitions, dagger=dagger, learner_history=history,
-                             label_key=state.label_key, eval_key=state.eval_key)
+        new_state = FitState(
+            key=key,
+            iteration=i + 1,
+            learner=learner_state,
+            ensemble=ensemble_state,
+            labeller=labeller_state(state.ensemble),
+            transitions=transitions,
+            dagger=dagger,
+            learner_history=history,
+            label_key=state.label_key,
+            eval_key=state.eval_key,
+        )
         metrics = {
             "iteration": i + 1,
             "collection_return": traj.returns.mean(),
@@ -183,18 +209,29 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
         learner_key, mpc_key = jax.random.split(key)
         resets = evaluation.reset_keys(run_eval_key, num_resets) if num_resets else None
         if config.eval_every:
-            out.update(evaluation.when(
-                evaluation.is_due(iteration, config.eval_every, config.iterations),
-                lambda: evaluation.summary(env, evaluation.policy_episodes(
-                    env, learner.act, learner_params, resets[:config.eval_episodes], learner_key),
-                    "learner")))
+            out.update(
+                evaluation.when(
+                    evaluation.is_due(iteration, config.eval_every, config.iterations),
+                    lambda: evaluation.summary(
+                        env,
+                        evaluation.policy_episodes(
+                            env, learner.act, learner_params, resets[: config.eval_episodes], learner_key
+                        ),
+                        "learner",
+                    ),
+                )
+            )
         if config.eval_supervisor_every:
-            out.update(evaluation.when(
-                evaluation.is_due(iteration, config.eval_supervisor_every, config.iterations),
-                lambda: evaluation.summary(env, evaluation.mpc_episodes(
-                    sup.planner, model, resets[:config.eval_supervisor_episodes], mpc_key),
-                    "supervisor")))
+            out.update(
+                evaluation.when(
+                    evaluation.is_due(iteration, config.eval_supervisor_every, config.iterations),
+                    lambda: evaluation.summary(
+                        env,
+                        evaluation.mpc_episodes(sup.planner, model, resets[: config.eval_supervisor_episodes], mpc_key),
+                        "supervisor",
+                    ),
+                )
+            )
         return out
 
     return init, step
-

@@ -8,18 +8,18 @@ seed, the same episodes as FIT's supervisor."""
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 
 from fitjax.algorithms import evaluation
-from fitjax.core.buffer import Buffer
 from fitjax.algorithms.config import RunConfig
-from fitjax.supervisor.ensemble import EnsembleState
+from fitjax.core.buffer import Buffer
 from fitjax.core.stats import nonfinite
 from fitjax.supervisor import add_transitions, make_supervisor
+from fitjax.supervisor.network import EnsembleState
 
 
 @struct.dataclass
@@ -42,8 +42,13 @@ def make_pets(config: RunConfig, env) -> tuple[Callable, Callable]:
         eval_key = evaluation.evaluation_key(key)
         key, sup_key = jax.random.split(key)
         ensemble_state, transitions, _ = sup.start(sup_key, capacity, config.random_rollouts)
-        return PetsState(key=key, iteration=jnp.zeros((), jnp.int32), ensemble=ensemble_state,
-                         transitions=transitions, eval_key=eval_key)
+        return PetsState(
+            key=key,
+            iteration=jnp.zeros((), jnp.int32),
+            ensemble=ensemble_state,
+            transitions=transitions,
+            eval_key=eval_key,
+        )
 
     def evaluate(model, run_eval_key, key, iteration) -> dict:
         if not config.eval_supervisor_every:
@@ -51,8 +56,8 @@ def make_pets(config: RunConfig, env) -> tuple[Callable, Callable]:
         resets = evaluation.reset_keys(run_eval_key, config.eval_supervisor_episodes)
         return evaluation.when(
             evaluation.is_due(iteration, config.eval_supervisor_every, config.iterations),
-            lambda: evaluation.summary(env, evaluation.mpc_episodes(sup.planner, model, resets, key),
-                                       "pets"))
+            lambda: evaluation.summary(env, evaluation.mpc_episodes(sup.planner, model, resets, key), "pets"),
+        )
 
     def step(state: PetsState) -> tuple[PetsState, dict]:
         key, roll_key, train_key = jax.random.split(state.key, 3)
@@ -61,13 +66,17 @@ def make_pets(config: RunConfig, env) -> tuple[Callable, Callable]:
         traj = jax.tree.map(lambda x: x[None], traj)  # one episode -> batch of one
         transitions = add_transitions(state.transitions, traj)
         ensemble_state, model_metrics = sup.ensemble.train(state.ensemble, transitions, train_key)
-        new_state = PetsState(key=key, iteration=state.iteration + 1, ensemble=ensemble_state,
-                              transitions=transitions, eval_key=state.eval_key)
+        new_state = PetsState(
+            key=key,
+            iteration=state.iteration + 1,
+            ensemble=ensemble_state,
+            transitions=transitions,
+            eval_key=state.eval_key,
+        )
         metrics = {
             "iteration": state.iteration + 1,
             "collection_return": traj.returns.mean(),
-            **evaluate(sup.ensemble.dynamics_model(ensemble_state), state.eval_key, eval_key,
-                       state.iteration + 1),
+            **evaluate(sup.ensemble.dynamics_model(ensemble_state), state.eval_key, eval_key, state.iteration + 1),
             "model_size": transitions.size,
             "overflowed": transitions.overflowed,
             "nonfinite": nonfinite(ensemble_state.params),

@@ -17,7 +17,8 @@ no collectives), the model parameters are replicated.
 
 from __future__ import annotations
 
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -25,9 +26,9 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from fitjax.supervisor.planner import pad_to_multiple
+from fitjax.core.chunks import pad_to_multiple
 
-__all__ = ["make_mesh", "pad_to_multiple", "sharded_relabel", "sharded_seeds"]
+__all__ = ["make_mesh", "make_sharded_relabel", "sharded_relabel", "sharded_seeds"]
 
 
 def make_mesh(axis_name: str = "states", devices: Sequence[Any] | None = None) -> Mesh:
@@ -43,54 +44,55 @@ def _axis(mesh: Mesh) -> tuple[str, int]:
     return name, int(mesh.shape[name])
 
 
-def sharded_relabel(planner, model, states, key, mesh: Mesh | None = None, chunk: int | None = None):
-    """First planned actions ``[N, A]`` for ``states[N, O]``, the states split over ``mesh``.
+def make_sharded_relabel(planner, mesh: Mesh | None = None, chunk: int | None = None) -> Callable[..., jax.Array]:
+    """``relabel(model, states[N, O], key) -> actions[N, A]``: the first planned actions, the
+    states split over ``mesh``. Build it once and call it repeatedly (its compiled functions
+    live in the returned closure, one per per-device chunk size).
 
     ``planner`` comes from :func:`fitjax.supervisor.planner.make_planner`, ``model`` is a
     ``DynamicsModel`` (replicated on every device). ``mesh`` is a 1-D mesh (default: all
     devices, axis ``"states"``). ``chunk``: states per vmapped chunk on each device (default:
     the planner's ``PlannerConfig.relabel_chunk``, which reproduces the unsharded relabel
-    exactly). Returns a host-addressable array when the mesh is
-    local; on a multi-host mesh the result is a global array sharded like the states.
+    exactly). Returns a host-addressable array when the mesh is local; on a multi-host mesh
+    the result is a global array sharded like the states.
     """
     mesh = make_mesh("states") if mesh is None else mesh
     chunk = planner.config.relabel_chunk if chunk is None else chunk
     name, num_devices = _axis(mesh)
-    states = jnp.asarray(states, jnp.float32)
-    n = states.shape[0]
-    keys = jax.random.split(key, n)  # the keys planner.relabel gives each state
-    padded = pad_to_multiple(states, num_devices)
-    padded_keys = pad_to_multiple(keys, num_devices)
-    local_chunk = min(chunk, padded.shape[0] // num_devices)
-    fn = _sharded_relabel_fn(planner, mesh, name, local_chunk)
     spec = NamedSharding(mesh, P(name))
-    padded = jax.device_put(padded, spec)
-    padded_keys = jax.device_put(padded_keys, spec)
-    return fn(model, padded, padded_keys)[:n]
+    compiled: dict[int, Callable] = {}
+
+    def sharded_fn(local_chunk: int) -> Callable:
+        if local_chunk not in compiled:
+
+            def local(model, states, keys):
+                return planner.relabel_keyed(model, states, keys, chunk=local_chunk)
+
+            mapped = jax.shard_map(
+                local, mesh=mesh, in_specs=(P(), P(name), P(name)), out_specs=P(name), check_vma=False
+            )
+            compiled[local_chunk] = jax.jit(mapped, out_shardings=spec)
+        return compiled[local_chunk]
+
+    def relabel(model, states, key) -> jax.Array:
+        states = jnp.asarray(states, jnp.float32)
+        n = states.shape[0]
+        keys = jax.random.split(key, n)  # the keys planner.relabel gives each state
+        padded = pad_to_multiple(states, num_devices)
+        padded_keys = pad_to_multiple(keys, num_devices)
+        fn = sharded_fn(min(chunk, padded.shape[0] // num_devices))
+        return fn(model, jax.device_put(padded, spec), jax.device_put(padded_keys, spec))[:n]
+
+    return relabel
 
 
-_RELABEL_CACHE: dict = {}
+def sharded_relabel(planner, model, states, key, mesh: Mesh | None = None, chunk: int | None = None):
+    """One call of :func:`make_sharded_relabel` (compiles on every call: for repeated
+    relabelling build the function once)."""
+    return make_sharded_relabel(planner, mesh, chunk)(model, states, key)
 
 
-def _sharded_relabel_fn(planner, mesh, name, chunk):
-    """Jitted shard_map relabel, cached so repeated calls do not retrace."""
-    cache_key = (id(planner.plan), mesh, name, chunk)
-    fn = _RELABEL_CACHE.get(cache_key)
-    if fn is None:
-        def local(model, states, keys):
-            return planner.relabel_keyed(model, states, keys, chunk=chunk)
-
-        mapped = jax.shard_map(local, mesh=mesh, in_specs=(P(), P(name), P(name)),
-                               out_specs=P(name), check_vma=False)
-        fn = jax.jit(mapped, out_shardings=NamedSharding(mesh, P(name)))
-        _RELABEL_CACHE[cache_key] = (fn, planner)  # keep planner alive so id() stays unique
-    else:
-        fn = fn[0]
-    return fn
-
-
-def sharded_seeds(init: Callable, step: Callable, keys, mesh: Mesh | None = None,
-                  num_steps: int = 1):
+def sharded_seeds(init: Callable, step: Callable, keys, mesh: Mesh | None = None, num_steps: int = 1):
     """Run several seeds of a pure ``init(key) -> state`` / ``step(state) -> (state, metrics)``
     pair (``fitjax.algorithms.fit.make_fit`` or ``fitjax.algorithms.pets.make_pets``), the seed axis split over
     ``mesh`` (default: all devices, axis ``"seeds"``).
@@ -117,8 +119,6 @@ def sharded_seeds(init: Callable, step: Callable, keys, mesh: Mesh | None = None
         return states, metrics
 
     out_specs = (P(name), P(None, name))
-    mapped = jax.shard_map(local, mesh=mesh, in_specs=(P(name),), out_specs=out_specs,
-                           check_vma=False)
+    mapped = jax.shard_map(local, mesh=mesh, in_specs=(P(name),), out_specs=out_specs, check_vma=False)
     states, metrics = jax.jit(mapped)(padded)
-    return (jax.tree.map(lambda x: x[:s], states),
-            jax.tree.map(lambda x: x[:, :s], metrics))
+    return (jax.tree.map(lambda x: x[:s], states), jax.tree.map(lambda x: x[:, :s], metrics))

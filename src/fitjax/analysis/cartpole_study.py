@@ -42,10 +42,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from fitjax import envs
 from fitjax.analysis import regret
-from fitjax.supervisor.ilqr import ILQRConfig, label_states, make_ilqr, zero_actions
-from fitjax.learners import linear_apply
 from fitjax.core.rollout import batched_episodes
+from fitjax.cpu import configure_cpu
+from fitjax.learners import linear_apply
+from fitjax.supervisor.ilqr import ILQRConfig, label_states, make_ilqr, zero_actions
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,12 +71,13 @@ class StudyConfig:
         if self.iterations < 2:
             raise ValueError(f"iterations must be >= 2, got {self.iterations}")
         if self.rollout_horizon < 1 or self.rollouts < 1:
-            raise ValueError(f"rollout_horizon and rollouts must be >= 1, got "
-                             f"{self.rollout_horizon}, {self.rollouts}")
+            raise ValueError(f"rollout_horizon and rollouts must be >= 1, got {self.rollout_horizon}, {self.rollouts}")
         if self.ridge <= 0 or self.radius <= 0 or self.bias_scale < 0 or self.reset_std < 0:
-            raise ValueError("need ridge > 0, radius > 0, bias_scale >= 0 and reset_std >= 0, "
-                             f"got {self.ridge}, {self.radius}, {self.bias_scale}, "
-                             f"{self.reset_std}")
+            raise ValueError(
+                "need ridge > 0, radius > 0, bias_scale >= 0 and reset_std >= 0, "
+                f"got {self.ridge}, {self.radius}, {self.bias_scale}, "
+                f"{self.reset_std}"
+            )
         if any(s <= 0 for s in self.feature_scale):
             raise ValueError(f"feature_scale must be positive, got {self.feature_scale}")
         if not self.start_fractions or any(not 0 <= f < 1 for f in self.start_fractions):
@@ -92,8 +95,9 @@ class StudyConfig:
 
 
 # Tiny settings for tests: 20 states an iteration, a short iLQR (compile time).
-QUICK = StudyConfig(iterations=12, rollouts=4, rollout_horizon=5,
-                    ilqr=ILQRConfig(horizon=8, iterations=3, alphas=(1.0, 0.3)))
+QUICK = StudyConfig(
+    iterations=12, rollouts=4, rollout_horizon=5, ilqr=ILQRConfig(horizon=8, iterations=3, alphas=(1.0, 0.3))
+)
 
 
 def _bias(config: StudyConfig, action_size: int, i) -> jax.Array:
@@ -107,8 +111,7 @@ def make_study(env, config: StudyConfig):
     Python/NumPy constants (no device arrays, no traced settings), so the lowered program and
     its persistent-cache key are the same in every process."""
     if len(config.feature_scale) != env.observation_size:
-        raise ValueError(f"feature_scale needs {env.observation_size} entries, got "
-                         f"{len(config.feature_scale)}")
+        raise ValueError(f"feature_scale needs {env.observation_size} entries, got {len(config.feature_scale)}")
     n, t = config.iterations, config.rollouts * config.rollout_horizon
     o, a = env.observation_size, env.action_size
     low, high = np.asarray(env.action_low, np.float32), np.asarray(env.action_high, np.float32)
@@ -135,10 +138,15 @@ def make_study(env, config: StudyConfig):
             states = traj.obs.reshape(t, o)
             raw = label_states(ilqr, states, zero_actions(env, config.ilqr))
             feats, labels = features(states), supervise(raw, i)
-            new = regret.ogd_step(theta, feats, labels, jnp.ones((t,), jnp.float32), i,
-                                  config.alpha, **ogd_kw)
-            return new, {"theta": theta, "feats": feats, "raw": raw, "labels": labels,
-                         "states": states, "returns": jnp.mean(traj.returns)}
+            new = regret.ogd_step(theta, feats, labels, jnp.ones((t,), jnp.float32), i, config.alpha, **ogd_kw)
+            return new, {
+                "theta": theta,
+                "feats": feats,
+                "raw": raw,
+                "labels": labels,
+                "states": states,
+                "returns": jnp.mean(traj.returns),
+            }
 
         theta1 = {"W": jnp.zeros((a, o), jnp.float32), "b": jnp.zeros((a,), jnp.float32)}
         steps = jnp.arange(1, n + 1, dtype=jnp.int32)
@@ -152,8 +160,7 @@ def make_study(env, config: StudyConfig):
         final = supervise(data["raw"], n)  # ψ_N on every stored state (exact relabel)
 
         def score(params, y, stacked=True, ridge=config.ridge):
-            return regret.per_iteration_losses(linear_apply, params, feats, y, mask,
-                                               stacked=stacked, ridge=ridge)
+            return regret.per_iteration_losses(linear_apply, params, feats, y, mask, stacked=stacked, ridge=ridge)
 
         losses = score(thetas, final)
         star = regret.hindsight_linear(feats, final, mask, **ogd_kw)
@@ -161,33 +168,43 @@ def make_study(env, config: StudyConfig):
         curve = regret.empirical_regret(losses, losses_star)
         f = regret.supervisor_convergence(labels, final, mask)
         c = regret.theorem1_constants(feats, mask, low, high, **ogd_kw)
-        bound = regret.theorem1_bound(config.alpha, c["G"], c["delta"], c["D"], f,
-                                      c["ridge_grad"])
+        bound = regret.theorem1_bound(config.alpha, c["G"], c["delta"], c["D"], f, c["ridge_grad"])
         # Assumptions of Theorem 1, measured on the data.
         residual = jnp.linalg.norm(jax.vmap(linear_apply)(thetas, feats) - labels, axis=-1)
         grad = jax.grad(regret.iteration_loss, argnums=1)
-        grad_norm = jax.vmap(lambda p, s, y, m: regret.tree_norm(
-            grad(linear_apply, p, s, y, m, config.ridge)))(thetas, feats, labels, mask)
+        grad_norm = jax.vmap(lambda p, s, y, m: regret.tree_norm(grad(linear_apply, p, s, y, m, config.ridge)))(
+            thetas, feats, labels, mask
+        )
         theta_norm = jax.vmap(regret.tree_norm)(thetas)
         # Figure 3b: OGD from iteration s on (η_1 = 1/α at its start), unregularised error.
         late = {}
         for s in config.starts:
             sl = slice(s - 1, None)
             th = regret.projected_ogd(feats[sl], labels[sl], mask[sl], config.alpha, **ogd_kw)
-            late[s] = regret.per_iteration_losses(linear_apply, th, feats[sl], labels[sl],
-                                                  mask[sl])
+            late[s] = regret.per_iteration_losses(linear_apply, th, feats[sl], labels[sl], mask[sl])
         offline = regret.projected_ogd(feats, labels, mask, config.alpha, **ogd_kw)
-        return {"regret": curve, "bound": bound, "losses": losses, "losses_star": losses_star,
-                "f": f, "exponent": regret.growth_exponent(curve), **c,
-                "delta_eff": regret.effective_delta(c["G"], c["delta"], c["ridge_grad"]),
-                "max_residual": jnp.max(residual), "max_grad_norm": jnp.max(grad_norm),
-                "max_theta_norm": jnp.max(theta_norm), "theta_star_norm": regret.tree_norm(star),
-                "theta_star": star, "theta_final": jax.tree.map(lambda x: x[-1], thetas),
-                "late": late, "learner_return": data["returns"],
-                "online_vs_offline_ogd": jnp.max(jnp.stack([jnp.max(jnp.abs(u - v)) for u, v in
-                                                            zip(jax.tree.leaves(offline),
-                                                                jax.tree.leaves(thetas))])),
-                "train_error": score(thetas, labels, ridge=0.0)}
+        return {
+            "regret": curve,
+            "bound": bound,
+            "losses": losses,
+            "losses_star": losses_star,
+            "f": f,
+            "exponent": regret.growth_exponent(curve),
+            **c,
+            "delta_eff": regret.effective_delta(c["G"], c["delta"], c["ridge_grad"]),
+            "max_residual": jnp.max(residual),
+            "max_grad_norm": jnp.max(grad_norm),
+            "max_theta_norm": jnp.max(theta_norm),
+            "theta_star_norm": regret.tree_norm(star),
+            "theta_star": star,
+            "theta_final": jax.tree.map(lambda x: x[-1], thetas),
+            "late": late,
+            "learner_return": data["returns"],
+            "online_vs_offline_ogd": jnp.max(
+                jnp.stack([jnp.max(jnp.abs(u - v)) for u, v in zip(jax.tree.leaves(offline), jax.tree.leaves(thetas))])
+            ),
+            "train_error": score(thetas, labels, ridge=0.0),
+        }
 
     return jax.jit(run), jax.jit(analyse)
 
@@ -208,14 +225,15 @@ def _plot(results: dict, config: StudyConfig, out: str) -> tuple[str, str]:
     ax.set_yscale("log")
     ax.set_xlabel("iteration N")
     ax.set_ylabel(r"Regret$_N$")
-    ax.set_title(f"Cartpole, iLQR supervisor, $f_i = {config.bias_scale:g}/\\sqrt{{i}}$ "
-                 f"(exponent {float(results['exponent']):.2f})")
+    ax.set_title(
+        f"Cartpole, iLQR supervisor, $f_i = {config.bias_scale:g}/\\sqrt{{i}}$ "
+        f"(exponent {float(results['exponent']):.2f})"
+    )
     path_a = _finish_log_plot(fig, ax, os.path.join(out, "fig3a_regret.png"))
 
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     for s, values in sorted(results["late"].items()):
-        ax.plot(np.arange(s, config.iterations + 1), np.asarray(values),
-                label=f"learner started at iteration {s}")
+        ax.plot(np.arange(s, config.iterations + 1), np.asarray(values), label=f"learner started at iteration {s}")
     ax.set_yscale("log")
     ax.set_xlabel("iteration i")
     ax.set_ylabel(r"$E_{S_i}\,\|\pi(s) - \psi_i(s)\|^2$")
@@ -244,9 +262,11 @@ def _jsonable(x):
         return _jsonable(dataclasses.asdict(x))
     if isinstance(x, (jax.Array, np.ndarray, np.generic)):
         arr = np.asarray(x, np.float64)
-        return None if arr.ndim == 0 and not np.isfinite(arr) else (
-            float(arr) if arr.ndim == 0 else [None if not np.isfinite(v) else float(v)
-                                              for v in arr.ravel()])
+        return (
+            None
+            if arr.ndim == 0 and not np.isfinite(arr)
+            else (float(arr) if arr.ndim == 0 else [None if not np.isfinite(v) else float(v) for v in arr.ravel()])
+        )
     return x
 
 
@@ -257,17 +277,17 @@ def _late_summary(late: dict, n: int) -> dict:
     out = {}
     for s, v in late.items():
         v = np.asarray(v)
-        out[str(s)] = {"labels_used": int(n - s + 1), "error_at_N": float(v[-1]),
-                       "mean_error_last_quarter": float(np.mean(v[-tail:])),
-                       **{f"error_after_{k}_steps": float(v[min(k, len(v) - 1)])
-                          for k in (1, 5, 10)}}
+        out[str(s)] = {
+            "labels_used": int(n - s + 1),
+            "error_at_N": float(v[-1]),
+            "mean_error_last_quarter": float(np.mean(v[-tail:])),
+            **{f"error_after_{k}_steps": float(v[min(k, len(v) - 1)]) for k in (1, 5, 10)},
+        }
     return out
 
 
 def run_study(config: StudyConfig, out: str) -> dict:
     """Run, analyse, plot and write ``results.json`` under ``out``; returns the summary."""
-    from fitjax import envs
-
     os.makedirs(out, exist_ok=True)
     env = envs.make("cartpole", horizon=config.rollout_horizon, reset_std=config.reset_std)
     run, analyse = make_study(env, config)
@@ -296,30 +316,43 @@ def run_study(config: StudyConfig, out: str) -> dict:
     summary = {
         "settings": config,
         "loss": "l_i(θ) = E_{S_i}||π_θ(s) − ψ_i(s)||² + (λ/2)||θ||², λ = ridge on W and b",
-        "regret": regret_n, "bound": bound, "losses": r["losses"],
-        "losses_star": r["losses_star"], "f": r["f"], "train_error": r["train_error"],
+        "regret": regret_n,
+        "bound": bound,
+        "losses": r["losses"],
+        "losses_star": r["losses_star"],
+        "f": r["f"],
+        "train_error": r["train_error"],
         "growth_exponent": r["exponent"],
         "regret_below_bound": below,
         "bound_holds": below and assumptions_hold,
         "assumptions_hold": assumptions_hold,
         "assumption_checks": checks,
-        "constants": {"alpha": config.alpha, "ridge": config.ridge,
-                      "alpha_measured": r["alpha"], "G": r["G"], "delta": r["delta"],
-                      "ridge_grad": r["ridge_grad"], "delta_eff": r["delta_eff"],
-                      "D": r["D"], "max_residual": r["max_residual"],
-                      "max_grad_norm": r["max_grad_norm"],
-                      "grad_bound": 2 * r["G"] * r["delta_eff"],
-                      "max_theta_norm": r["max_theta_norm"],
-                      "theta_star_norm": r["theta_star_norm"]},
+        "constants": {
+            "alpha": config.alpha,
+            "ridge": config.ridge,
+            "alpha_measured": r["alpha"],
+            "G": r["G"],
+            "delta": r["delta"],
+            "ridge_grad": r["ridge_grad"],
+            "delta_eff": r["delta_eff"],
+            "D": r["D"],
+            "max_residual": r["max_residual"],
+            "max_grad_norm": r["max_grad_norm"],
+            "grad_bound": 2 * r["G"] * r["delta_eff"],
+            "max_theta_norm": r["max_theta_norm"],
+            "theta_star_norm": r["theta_star_norm"],
+        },
         "online_vs_offline_ogd_max_abs_diff": r["online_vs_offline_ogd"],
-        "theta_star": r["theta_star"], "theta_final": r["theta_final"],
+        "theta_star": r["theta_star"],
+        "theta_final": r["theta_final"],
         "late_learners": {str(s): v for s, v in r["late"].items()},
         "late_learners_summary": _late_summary(r["late"], config.iterations),
         "late_learners_note": (
             "Each Figure 3b learner runs OGD with η = 1/(α k), k counted from its own start, on "
             "the states the main learner visited (fixed, so off-policy for it) with labels ψ_i; "
             "every learner therefore starts with the same large steps (η_1 = 1/α). Plotted: "
-            "the unregularised E_{S_i}||π(s) − ψ_i(s)||²."),
+            "the unregularised E_{S_i}||π(s) − ψ_i(s)||²."
+        ),
         "learner_return": r["learner_return"],
         "timings_s": {"lower": t1 - t0, "compile": t2 - t1, "run": t3 - t2, "analyse": t4 - t3},
         "figures": [fig_a, fig_b],
@@ -331,8 +364,7 @@ def run_study(config: StudyConfig, out: str) -> dict:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m fitjax.analysis.cartpole_study",
-                                description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m fitjax.analysis.cartpole_study", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", required=True, help="output folder (PNGs and results.json)")
     p.add_argument("--iterations", type=int, default=None, help="OGD iterations N")
     p.add_argument("--quick", action="store_true", help="tiny settings (tests, smoke runs)")
@@ -342,23 +374,25 @@ def main(argv=None) -> int:
     if os.path.exists(args.out) and not os.path.isdir(args.out):
         p.error(f"--out {args.out!r} exists and is not a folder")
     config = QUICK if args.quick else StudyConfig()
-    overrides = {k: v for k, v in (("iterations", args.iterations), ("seed", args.seed),
-                                   ("bias_scale", args.bias_scale)) if v is not None}
+    overrides = {
+        k: v
+        for k, v in (("iterations", args.iterations), ("seed", args.seed), ("bias_scale", args.bias_scale))
+        if v is not None
+    }
     try:
         config = dataclasses.replace(config, **overrides)
     except ValueError as err:
         p.error(str(err))
-    if not jax.config.jax_compilation_cache_dir:  # keep a cache the caller already set
-        import fitjax
-
-        fitjax.enable_compilation_cache()
+    configure_cpu(cache=not jax.config.jax_compilation_cache_dir)  # keep a caller's cache
     summary = run_study(config, args.out)
     c = summary["constants"]
-    print(f"Regret_N = {summary['regret'][-1]:.4g}, Theorem 1 bound = {summary['bound'][-1]:.4g}"
-          f" (bound_holds={summary['bound_holds']}), growth exponent = "
-          f"{summary['growth_exponent']:.3f}, alpha = {c['alpha']:g} (measured "
-          f"{c['alpha_measured']:.3g}), timings {summary['timings_s']}; wrote {args.out}",
-          file=sys.stdout)
+    print(
+        f"Regret_N = {summary['regret'][-1]:.4g}, Theorem 1 bound = {summary['bound'][-1]:.4g}"
+        f" (bound_holds={summary['bound_holds']}), growth exponent = "
+        f"{summary['growth_exponent']:.3f}, alpha = {c['alpha']:g} (measured "
+        f"{c['alpha_measured']:.3g}), timings {summary['timings_s']}; wrote {args.out}",
+        file=sys.stdout,
+    )
     return 0
 
 

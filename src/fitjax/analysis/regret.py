@@ -29,7 +29,8 @@ that form leaves the intercept direction's curvature to the data, so it guarante
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -63,13 +64,11 @@ def iteration_loss(apply: Apply, params, states, labels, mask, ridge=0.0) -> jax
     return masked_mean(sq, mask) + 0.5 * ridge * _tree_sq_norm(params)
 
 
-def per_iteration_losses(apply: Apply, params, states, labels, mask, stacked: bool = True,
-                         ridge=0.0):
+def per_iteration_losses(apply: Apply, params, states, labels, mask, stacked: bool = True, ridge=0.0):
     """``[N]`` losses ``l_i(π_θi, ψ)`` (§3.1 (3)); ``stacked=False`` scores one θ on every S_i
     (e.g. θ* in hindsight)."""
     in_axes = (0 if stacked else None, 0, 0, 0)
-    return jax.vmap(lambda p, s, y, m: iteration_loss(apply, p, s, y, m, ridge), in_axes)(
-        params, states, labels, mask)
+    return jax.vmap(lambda p, s, y, m: iteration_loss(apply, p, s, y, m, ridge), in_axes)(params, states, labels, mask)
 
 
 def _hindsight_weights(mask: jax.Array) -> jax.Array:
@@ -86,8 +85,7 @@ def project_ball(params, center, radius):
 
 
 def _zeros_linear(obs_size: int, action_size: int) -> dict:
-    return {"W": jnp.zeros((action_size, obs_size), jnp.float32),
-            "b": jnp.zeros((action_size,), jnp.float32)}
+    return {"W": jnp.zeros((action_size, obs_size), jnp.float32), "b": jnp.zeros((action_size,), jnp.float32)}
 
 
 def _augment(states: jax.Array) -> jax.Array:
@@ -156,8 +154,7 @@ def _ball_constrained_linear(x, y, weights, penalty, radius, center, iters: int 
     return _from_augmented(theta0 + phi)
 
 
-def hindsight_mlp(apply: Apply, params_init, states, labels, mask,
-                  learning_rate: float = 1e-3, steps: int = 2000):
+def hindsight_mlp(apply: Apply, params_init, states, labels, mask, learning_rate: float = 1e-3, steps: int = 2000):
     """θ* ≈ argmin_θ Σ_i l_i(π_θ, ψ_N) for a nonlinear learner: full-batch Adam for ``steps``
     steps (``lax.scan``), initialised from ``params_init`` (e.g. the last θ_N)."""
     optimizer = optax.adam(learning_rate)
@@ -171,8 +168,7 @@ def hindsight_mlp(apply: Apply, params_init, states, labels, mask,
         updates, opt_state = optimizer.update(grads, opt_state, p)
         return (optax.apply_updates(p, updates), opt_state), loss
 
-    (params, _), _ = jax.lax.scan(step, (params_init, optimizer.init(params_init)), None,
-                                  length=steps)
+    (params, _), _ = jax.lax.scan(step, (params_init, optimizer.init(params_init)), None, length=steps)
     return params
 
 
@@ -192,13 +188,11 @@ def growth_exponent(curve, start_fraction: float = 0.5, n=None) -> jax.Array:
     Regret_n > 0 (sublinear growth: < 1; O(log N): → 0). NaN with fewer than 2 points.
     ``n``: the horizons of ``curve`` (default 1..len(curve)); N is the largest."""
     curve = jnp.asarray(curve, jnp.float32)
-    n = (jnp.arange(1, curve.shape[0] + 1, dtype=jnp.float32) if n is None
-         else jnp.asarray(n, jnp.float32))
+    n = jnp.arange(1, curve.shape[0] + 1, dtype=jnp.float32) if n is None else jnp.asarray(n, jnp.float32)
     use = ((n > start_fraction * jnp.max(n)) & (curve > 0)).astype(jnp.float32)
     lx, ly = jnp.log(n), jnp.log(jnp.where(use > 0, curve, 1.0))
     mx, my = masked_mean(lx, use), masked_mean(ly, use)
-    slope = jnp.sum(use * (lx - mx) * (ly - my)) / jnp.maximum(
-        jnp.sum(use * jnp.square(lx - mx)), 1e-30)
+    slope = jnp.sum(use * (lx - mx) * (ly - my)) / jnp.maximum(jnp.sum(use * jnp.square(lx - mx)), 1e-30)
     return jnp.where(jnp.sum(use) >= 2, slope, jnp.nan)
 
 
@@ -210,8 +204,7 @@ def _project(params, radius, center):
     return project_ball(params, center, radius)
 
 
-def ogd_step(params, states, labels, mask, i, alpha, ridge=0.0, radius=None, center=None,
-             apply: Apply = linear_apply):
+def ogd_step(params, states, labels, mask, i, alpha, ridge=0.0, radius=None, center=None, apply: Apply = linear_apply):
     """One projected OGD update (§8.1 (2)) on iteration ``i``'s data (1-based ``i``):
     ``θ_{i+1} = Π_K(θ_i − η_i ∇_θ l_i(π_θi, ψ_i))`` with ``η_i = 1/(α i)``.
 
@@ -222,8 +215,9 @@ def ogd_step(params, states, labels, mask, i, alpha, ridge=0.0, radius=None, cen
     return _project(jax.tree.map(lambda p, g: p - eta * g, params, grads), radius, center)
 
 
-def projected_ogd(states, labels, mask, alpha, radius=None, center=None, params0=None,
-                  apply: Apply = linear_apply, ridge=0.0):
+def projected_ogd(
+    states, labels, mask, alpha, radius=None, center=None, params0=None, apply: Apply = linear_apply, ridge=0.0
+):
     """Online projected gradient descent (§8.1 (2)): play θ_i, then :func:`ogd_step`, for
     i = 1..N (``lax.scan``). θ_1 = Π_K(params0); defaults (linear learner): center = 0,
     params0 = center. Returns θ_1..θ_N stacked (θ_i saw only iterations < i)."""
@@ -235,13 +229,11 @@ def projected_ogd(states, labels, mask, alpha, radius=None, center=None, params0
         return ogd_step(params, s, y, m, i, alpha, ridge, radius, center, apply), params
 
     steps = jnp.arange(1, states.shape[0] + 1, dtype=jnp.float32)
-    _, thetas = jax.lax.scan(step, _project(params0, radius, center),
-                             (steps, states, labels, mask))
+    _, thetas = jax.lax.scan(step, _project(params0, radius, center), (steps, states, labels, mask))
     return thetas
 
 
-def theorem1_constants(states, mask, action_low, action_high, radius=None, ridge=0.0,
-                       center=None) -> dict:
+def theorem1_constants(states, mask, action_low, action_high, radius=None, ridge=0.0, center=None) -> dict:
     """Constants of Theorem 1 (§3.2) for the linear policy ``a = W s + b`` on stored data,
     for the loss with ridge λ = ``ridge`` (module docstring); ``theorem1_bound(**c, f=f)``.
 
@@ -320,8 +312,10 @@ def running_hindsight_linear(states, labels, mask, rcond: float = 1e-10) -> dict
     keep_eig = lam > rcond * np.maximum(lam[:, -1:], 1e-300)
     inv = np.where(keep_eig, 1.0 / np.where(keep_eig, lam, 1.0), 0.0)
     theta = np.einsum("nij,nj,nkj,nka->nia", q, inv, q, c)  # [N, O+1, A]
-    return {"W": jnp.asarray(np.swapaxes(theta[:, :-1], 1, 2), jnp.float32),
-            "b": jnp.asarray(theta[:, -1], jnp.float32)}
+    return {
+        "W": jnp.asarray(np.swapaxes(theta[:, :-1], 1, 2), jnp.float32),
+        "b": jnp.asarray(theta[:, -1], jnp.float32),
+    }
 
 
 def regret_points(num_iterations: int, count: int = 10) -> np.ndarray:
@@ -329,8 +323,7 @@ def regret_points(num_iterations: int, count: int = 10) -> np.ndarray:
     from 1, plus a few in the second half (where the growth exponent is fitted), and N."""
     log = np.geomspace(1, num_iterations, count)
     late = np.linspace(num_iterations / 2, num_iterations, 4)
-    return np.unique(np.clip(np.round(np.concatenate([log, late])), 1, num_iterations)
-                     ).astype(int)
+    return np.unique(np.clip(np.round(np.concatenate([log, late])), 1, num_iterations)).astype(int)
 
 
 def regret_at_points(losses_theta_i, hindsight_losses, points) -> jax.Array:
@@ -356,7 +349,5 @@ def strong_convexity(states, mask, ridge: float = 0.0) -> dict:
     nonempty = mask.sum(1) > 0
     lam_min, lam_max = lam[nonempty, 0], lam[nonempty, -1]
     degenerate = lam_min <= 1e-9 * np.maximum(lam_max, 1e-300)
-    alpha = float(np.min(2.0 * np.where(degenerate, 0.0, lam_min) + ridge)) if lam_min.size \
-        else float(ridge)
-    return {"alpha": alpha, "degenerate_iterations": int(np.sum(degenerate)),
-            "iterations": int(lam_min.size)}
+    alpha = float(np.min(2.0 * np.where(degenerate, 0.0, lam_min) + ridge)) if lam_min.size else float(ridge)
+    return {"alpha": alpha, "degenerate_iterations": int(np.sum(degenerate)), "iterations": int(lam_min.size)}

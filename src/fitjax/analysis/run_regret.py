@@ -35,10 +35,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+import fitjax
+from fitjax import runs
 from fitjax.analysis import regret
 from fitjax.learners import make_learner
-from fitjax.supervisor.planner import learner_warm_starts
+from fitjax.runs.checkpoint import CheckpointError
 from fitjax.supervisor import make_supervisor, row_keys
+from fitjax.supervisor.planner import learner_warm_starts
 
 
 def _labels_at(planner, learner, model, obs, history, keys, cols, rollouts):
@@ -52,15 +55,15 @@ def _labels_at(planner, learner, model, obs, history, keys, cols, rollouts):
     def one(inputs):
         it_obs, params, it_keys = inputs
         if start == "sequential":
-            traj = lambda x: x.reshape(rollouts, per_it // rollouts, -1)  # noqa: E731
+            traj = lambda x: x.reshape(rollouts, per_it // rollouts, -1)
             labels = planner.label_trajectories(model, traj(it_obs), None, traj(it_keys))
             return labels.reshape(per_it, -1)[cols]
         starts = None
         if start == "learner":
             actions = jax.vmap(lambda o: learner.act(params, o, None))(it_obs)
-            starts = jax.vmap(lambda a: learner_warm_starts(a, planner.config.horizon,
-                                                            planner.initial_mean[0]))(
-                actions.reshape(rollouts, per_it // rollouts, -1))
+            starts = jax.vmap(lambda a: learner_warm_starts(a, planner.config.horizon, planner.initial_mean[0]))(
+                actions.reshape(rollouts, per_it // rollouts, -1)
+            )
             starts = starts.reshape(per_it, *starts.shape[2:])[cols]
         return planner.relabel_keyed(model, it_obs[cols], it_keys[cols], starts)
 
@@ -70,32 +73,34 @@ def _labels_at(planner, learner, model, obs, history, keys, cols, rollouts):
 def _theorem1(states, mask, env, f, history, theta_star) -> dict:
     """Theorem 1's constants and bound for the linear learner, or why it does not apply."""
     convexity = regret.strong_convexity(states, mask)
-    out = {"alpha": convexity["alpha"],
-           "degenerate_iterations": convexity["degenerate_iterations"]}
+    out = {"alpha": convexity["alpha"], "degenerate_iterations": convexity["degenerate_iterations"]}
     if convexity["alpha"] <= 0.0:
-        out.update(applicable=False, reason=(
-            f"alpha = 0: in {convexity['degenerate_iterations']} of {convexity['iterations']} "
-            "iterations E[x x^T] over S_i is singular (observation dims constant within the "
-            "iteration's rollouts, e.g. the goal, are collinear with the intercept), so l_i "
-            "is not strongly convex and the bound's first term is infinite"))
+        out.update(
+            applicable=False,
+            reason=(
+                f"alpha = 0: in {convexity['degenerate_iterations']} of {convexity['iterations']} "
+                "iterations E[x x^T] over S_i is singular (observation dims constant within the "
+                "iteration's rollouts, e.g. the goal, are collinear with the intercept), so l_i "
+                "is not strongly convex and the bound's first term is infinite"
+            ),
+        )
         return out
-    radius = float(jnp.max(jax.vmap(lambda p: regret.tree_norm(
-        jax.tree.map(jnp.subtract, p, theta_star)))(history)))
-    c = regret.theorem1_constants(states, mask, env.action_low, env.action_high,
-                                  radius=max(radius, 1e-6))
+    radius = float(jnp.max(jax.vmap(lambda p: regret.tree_norm(jax.tree.map(jnp.subtract, p, theta_star)))(history)))
+    c = regret.theorem1_constants(states, mask, env.action_low, env.action_high, radius=max(radius, 1e-6))
     c["alpha"] = jnp.asarray(convexity["alpha"], jnp.float32)
-    out.update(applicable=True, reason="FIT refits by ridge regression, not OGD: a reference",
-               **{k: float(v) for k, v in c.items()},
-               bound=np.asarray(regret.theorem1_bound(**c, f=f)).tolist())
+    out.update(
+        applicable=True,
+        reason="FIT refits by ridge regression, not OGD: a reference",
+        **{k: float(v) for k, v in c.items()},
+        bound=np.asarray(regret.theorem1_bound(**c, f=f)).tolist(),
+    )
     return out
 
 
-def compute_regret(cfg, env, state, key, states_per_iteration: int | None = None,
-                   noise_floor_states: int = 10) -> dict:
+def compute_regret(cfg, env, state, key, states_per_iteration: int | None = None, noise_floor_states: int = 10) -> dict:
     """Regret analysis of a FitState after ``state.iteration`` iterations (pure numbers out)."""
     sup = make_supervisor(env, cfg.ensemble, cfg.planner)
-    learner = make_learner(cfg.learner, env.observation_size, env.action_size,
-                           env.action_low, env.action_high)
+    learner = make_learner(cfg.learner, env.observation_size, env.action_size, env.action_low, env.action_high)
     n = int(state.iteration)
     if n < 2:
         raise ValueError(f"regret needs at least 2 completed iterations, the run has {n}")
@@ -107,16 +112,15 @@ def compute_regret(cfg, env, state, key, states_per_iteration: int | None = None
         raise ValueError(f"states_per_iteration must be >= 1, got {states_per_iteration}")
     sel_key, floor_key = jax.random.split(key)
     # An unbiased subsample of each S_i keeps the final relabel affordable on a CPU.
-    cols = (jnp.sort(jax.random.permutation(sel_key, per_it)[:take]) if take < per_it
-            else jnp.arange(per_it))
+    cols = jnp.sort(jax.random.permutation(sel_key, per_it)[:take]) if take < per_it else jnp.arange(per_it)
     rows = jnp.arange(n)[:, None] * per_it + cols[None, :]  # aggregate rows [n, take]
-    iteration_obs = state.dagger.data["obs"][:n * per_it].reshape(n, per_it, -1)
+    iteration_obs = state.dagger.data["obs"][: n * per_it].reshape(n, per_it, -1)
     states = iteration_obs[:, cols]
     first_labels = state.dagger.data["first_label"][rows]
     mask = jnp.ones(states.shape[:2], jnp.float32)
     history = jax.tree.map(lambda h: h[:n], state.learner_history)
     low, high = jnp.asarray(env.action_low), jnp.asarray(env.action_high)
-    applied = lambda p, s: jnp.clip(learner.apply(p, s), low, high)  # noqa: E731
+    applied = lambda p, s: jnp.clip(learner.apply(p, s), low, high)
 
     final_model = sup.ensemble.dynamics_model(state.labeller)  # psi_N: it labelled S_N
     keys = row_keys(state.label_key, jnp.arange(n * per_it)).reshape(n, per_it, -1)
@@ -130,22 +134,23 @@ def compute_regret(cfg, env, state, key, states_per_iteration: int | None = None
     again = label(final_model, iteration_obs, history, fresh, cols[:k])
 
     losses = regret.per_iteration_losses(applied, history, states, final_labels, mask)
-    score_all = jax.jit(jax.vmap(lambda p: regret.per_iteration_losses(
-        applied, p, states, final_labels, mask, stacked=False)))
+    score_all = jax.jit(
+        jax.vmap(lambda p: regret.per_iteration_losses(applied, p, states, final_labels, mask, stacked=False))
+    )
     if cfg.learner.kind == "linear":
         points = np.arange(1, n + 1)
         thetas = regret.running_hindsight_linear(states, final_labels, mask)
     else:
         points = regret.regret_points(n)
         fit_upto = jax.jit(lambda p0, m: regret.hindsight_mlp(applied, p0, states, final_labels, m))
-        objective = jax.jit(lambda p, m: jnp.sum(regret.per_iteration_losses(
-            applied, p, states, final_labels, m, stacked=False)))
+        objective = jax.jit(
+            lambda p, m: jnp.sum(regret.per_iteration_losses(applied, p, states, final_labels, m, stacked=False))
+        )
         stars = []
         for p in points:
             upto = mask * (jnp.arange(n) < p)[:, None]
             # start from the learner fitted on D_p (theta_{p+1}); keep it if Adam does not improve
-            start = (jax.tree.map(lambda h: h[p], state.learner_history) if p < n
-                     else state.learner.params)
+            start = jax.tree.map(lambda h: h[p], state.learner_history) if p < n else state.learner.params
             trained = fit_upto(start, upto)
             stars.append(trained if objective(trained, upto) <= objective(start, upto) else start)
         thetas = jax.tree.map(lambda *xs: jnp.stack(xs), *stars)
@@ -169,8 +174,7 @@ def compute_regret(cfg, env, state, key, states_per_iteration: int | None = None
         "growth_exponent": float(regret.growth_exponent(curve, n=points)),
     }
     if cfg.learner.kind == "linear":
-        out["theorem1"] = _theorem1(states, mask, env, f, history,
-                                    jax.tree.map(lambda t: t[-1], thetas))
+        out["theorem1"] = _theorem1(states, mask, env, f, history, jax.tree.map(lambda t: t[-1], thetas))
     return out
 
 
@@ -182,8 +186,12 @@ def plot_regret(result: dict, path: str, title: str) -> str:
 
     n = np.asarray(result["n"])
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 3.8))
-    ax.plot(n, result["regret"], marker="." if n.size < 30 else None,
-            label=f"empirical regret (exponent {result['growth_exponent']:.2f})")
+    ax.plot(
+        n,
+        result["regret"],
+        marker="." if n.size < 30 else None,
+        label=f"empirical regret (exponent {result['growth_exponent']:.2f})",
+    )
     ref = np.asarray(result["regret"])[-1] * n / n[-1]
     ax.plot(n, ref, ":", color="gray", label="linear reference")
     ax.set_xlabel("iteration n")
@@ -204,46 +212,53 @@ def plot_regret(result: dict, path: str, title: str) -> str:
     return path
 
 
-def analyse_run(run_dir: str, states_per_iteration: int | None = None, seed: int = 0,
-                noise_floor_states: int = 10) -> dict:
+def analyse_run(
+    run_dir: str, states_per_iteration: int | None = None, seed: int = 0, noise_floor_states: int = 10
+) -> dict:
     """Restore ``run_dir``'s last checkpoint, compute the regret, write JSON + PNG."""
-    from fitjax import runs
-
     cfg, env, state, _ = runs.restore_run(run_dir)
     if cfg.algo != "fit":
         raise ValueError(f"regret is defined for FIT runs; {run_dir!r} is a {cfg.algo} run")
-    result = compute_regret(cfg, env, state, jax.random.PRNGKey(seed), states_per_iteration,
-                            noise_floor_states)
+    result = compute_regret(cfg, env, state, jax.random.PRNGKey(seed), states_per_iteration, noise_floor_states)
     with open(os.path.join(run_dir, "regret.json"), "w") as f:
         json.dump(result, f)
-    plot_regret(result, os.path.join(run_dir, "regret.png"),
-                f"FIT regret, {cfg.env}, {cfg.learner.kind} learner")
+    plot_regret(result, os.path.join(run_dir, "regret.png"), f"FIT regret, {cfg.env}, {cfg.learner.kind} learner")
     return result
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m fitjax.analysis.run_regret", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="python -m fitjax.analysis.run_regret",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("run", help="a FIT run folder written by train.py")
-    p.add_argument("--states-per-iteration", type=int, default=None,
-                   help="label a random subsample of each iteration's states (default: all)")
-    p.add_argument("--noise-floor-states", type=int, default=10,
-                   help="states per iteration labelled twice by the final supervisor, with "
-                        "different keys, for the label-noise floor")
+    p.add_argument(
+        "--states-per-iteration",
+        type=int,
+        default=None,
+        help="label a random subsample of each iteration's states (default: all)",
+    )
+    p.add_argument(
+        "--noise-floor-states",
+        type=int,
+        default=10,
+        help="states per iteration labelled twice by the final supervisor, with "
+        "different keys, for the label-noise floor",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the subsample and the floor's keys")
     args = p.parse_args(argv)
-    import fitjax
-    from fitjax.runs.checkpoint import CheckpointError
-
-    fitjax.enable_compilation_cache()
+    fitjax.configure_cpu()
     try:
         r = analyse_run(args.run, args.states_per_iteration, args.seed, args.noise_floor_states)
     except (ValueError, FileNotFoundError, CheckpointError) as err:
         print(f"fit_regret: error: {err}", file=sys.stderr)
         return 2
-    print(f"regret after {r['iterations']} iterations: {r['regret'][-1]:.4g}, growth exponent "
-          f"{r['growth_exponent']:.2f} ({'sublinear' if r['growth_exponent'] < 1 else 'not sublinear'}); "
-          f"wrote {os.path.join(args.run, 'regret.json')} and regret.png")
+    print(
+        f"regret after {r['iterations']} iterations: {r['regret'][-1]:.4g}, growth exponent "
+        f"{r['growth_exponent']:.2f} ({'sublinear' if r['growth_exponent'] < 1 else 'not sublinear'}); "
+        f"wrote {os.path.join(args.run, 'regret.json')} and regret.png"
+    )
     return 0
 
 

@@ -34,9 +34,7 @@ def buffer_init(capacity: int, example: dict[str, jax.Array]) -> Buffer:
     """An empty buffer whose rows look like ``example`` (a dict of single-row arrays)."""
     if capacity < 1:
         raise ValueError(f"buffer capacity must be >= 1, got {capacity}")
-    data = {
-        k: jnp.zeros((capacity, *jnp.shape(v)), jnp.asarray(v).dtype) for k, v in example.items()
-    }
+    data = {k: jnp.zeros((capacity, *jnp.shape(v)), jnp.asarray(v).dtype) for k, v in example.items()}
     return Buffer(data=data, size=jnp.zeros((), jnp.int32), overflowed=jnp.zeros((), bool))
 
 
@@ -72,11 +70,11 @@ def buffer_grow(buffer: Buffer, capacity: int) -> Buffer:
     cap = buffer.capacity
     if capacity < cap:
         raise ValueError(f"cannot shrink a buffer from capacity {cap} to {capacity}")
-    data = {k: jnp.concatenate([jnp.asarray(v), jnp.zeros((capacity - cap, *jnp.shape(v)[1:]),
-                                                          jnp.asarray(v).dtype)])
-            for k, v in buffer.data.items()}
-    return Buffer(data=data, size=jnp.asarray(buffer.size, jnp.int32),
-                  overflowed=jnp.asarray(buffer.overflowed, bool))
+    data = {
+        k: jnp.concatenate([jnp.asarray(v), jnp.zeros((capacity - cap, *jnp.shape(v)[1:]), jnp.asarray(v).dtype)])
+        for k, v in buffer.data.items()
+    }
+    return Buffer(data=data, size=jnp.asarray(buffer.size, jnp.int32), overflowed=jnp.asarray(buffer.overflowed, bool))
 
 
 def per_row_keys(key: jax.Array, num_rows: int) -> jax.Array:
@@ -91,9 +89,7 @@ def per_row_uniform(key: jax.Array, num_rows: int, shape: tuple[int, ...] = ()) 
     return jax.vmap(lambda k: jax.random.uniform(k, shape))(per_row_keys(key, num_rows))
 
 
-def per_row_randint(key: jax.Array, num_rows: int, shape: tuple[int, ...], minval, maxval
-                    ) -> jax.Array:
+def per_row_randint(key: jax.Array, num_rows: int, shape: tuple[int, ...], minval, maxval) -> jax.Array:
     """``[num_rows, *shape]`` integers in ``[minval, maxval)`` (traced bounds allowed); row ``r``
     is ``randint(fold_in(key, r), shape, minval, maxval)``, independent of ``num_rows``."""
-    return jax.vmap(lambda k: jax.random.randint(k, shape, minval, maxval))(
-        per_row_keys(key, num_rows))
+    return jax.vmap(lambda k: jax.random.randint(k, shape, minval, maxval))(per_row_keys(key, num_rows))

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import functools
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -30,8 +31,7 @@ def episode(env, policy: Policy, params: Any, key: jax.Array) -> Trajectory:
     return episode_from(env, policy, params, reset_key, act_key)
 
 
-def episode_from(env, policy: Policy, params: Any, reset_key: jax.Array,
-                 key: jax.Array) -> Trajectory:
+def episode_from(env, policy: Policy, params: Any, reset_key: jax.Array, key: jax.Array) -> Trajectory:
     """One episode started at ``env.reset(reset_key)``, the policy's randomness from ``key``
     (a fixed ``reset_key`` gives the same goal / initial state whatever the policy)."""
     state = env.reset(reset_key)
@@ -42,11 +42,8 @@ def episode_from(env, policy: Policy, params: Any, reset_key: jax.Array,
         out = (state.obs, action, next_state.reward, next_state.obs)
         return next_state, out
 
-    _, (obs, actions, rewards, next_obs) = jax.lax.scan(
-        body, state, jax.random.split(key, env.horizon)
-    )
-    return Trajectory(obs=obs, actions=actions, rewards=rewards, next_obs=next_obs,
-                      returns=jnp.sum(rewards))
+    _, (obs, actions, rewards, next_obs) = jax.lax.scan(body, state, jax.random.split(key, env.horizon))
+    return Trajectory(obs=obs, actions=actions, rewards=rewards, next_obs=next_obs, returns=jnp.sum(rewards))
 
 
 def batched_episodes(env, policy: Policy, params: Any, key: jax.Array, num_envs: int) -> Trajectory:

@@ -36,6 +36,7 @@ def masked_mean_std(x: jax.Array, weights: jax.Array, min_std: float = 1e-6):
 
 def nonfinite(tree) -> jax.Array:
     """True if any floating leaf of ``tree`` holds a NaN or inf."""
-    flags = [~jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)
-             if jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating)]
+    flags = [
+        ~jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree) if jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating)
+    ]
     return jnp.any(jnp.stack(flags)) if flags else jnp.zeros((), bool)

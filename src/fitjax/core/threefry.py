@@ -108,6 +108,7 @@ def truncated_normal(key: jax.Array, lower: float, upper: float, shape: tuple[in
     sqrt2 = np.float32(np.sqrt(2))
     lower, upper = jnp.float32(lower), jnp.float32(upper)
     u = _flat_uniform(*fast, lax.erf(lower / sqrt2), lax.erf(upper / sqrt2))
-    out = jnp.clip(sqrt2 * lax.erf_inv(u), lax.nextafter(lower, jnp.float32(np.inf)),
-                   lax.nextafter(upper, jnp.float32(-np.inf)))
+    out = jnp.clip(
+        sqrt2 * lax.erf_inv(u), lax.nextafter(lower, jnp.float32(np.inf)), lax.nextafter(upper, jnp.float32(-np.inf))
+    )
     return out.reshape(shape)

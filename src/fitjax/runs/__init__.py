@@ -27,8 +27,22 @@ from fitjax.runs.folder import (
 from fitjax.runs.restore import restore_run
 
 __all__ = [
-    "CHECKPOINT_DIR", "CONFIG_FILE", "EVALUATED", "METRICS_FILE", "SUMMARY_FILE", "VERSIONS_FILE",
-    "append_metrics", "final_evaluations", "format_final", "git_state", "read_metrics",
-    "restore_run", "run_summary", "summarize_returns", "to_python", "truncate_metrics",
-    "versions", "write_summary",
+    "CHECKPOINT_DIR",
+    "CONFIG_FILE",
+    "EVALUATED",
+    "METRICS_FILE",
+    "SUMMARY_FILE",
+    "VERSIONS_FILE",
+    "append_metrics",
+    "final_evaluations",
+    "format_final",
+    "git_state",
+    "read_metrics",
+    "restore_run",
+    "run_summary",
+    "summarize_returns",
+    "to_python",
+    "truncate_metrics",
+    "versions",
+    "write_summary",
 ]

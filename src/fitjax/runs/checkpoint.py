@@ -36,7 +36,9 @@ def _quiet_orbax():
 
 def _manager(directory: str, max_to_keep: int | None = 3, read_only: bool = False):
     options = ocp.CheckpointManagerOptions(
-        max_to_keep=max_to_keep, create=not read_only, read_only=read_only,
+        max_to_keep=max_to_keep,
+        create=not read_only,
+        read_only=read_only,
         enable_async_checkpointing=False,
     )
     return ocp.CheckpointManager(os.path.abspath(directory), options=options)
@@ -68,8 +70,9 @@ def all_steps(directory: str) -> list[int]:
 
 def _abstract(like: Any) -> Any:
     return jax.tree.map(
-        lambda x: jax.ShapeDtypeStruct(np.shape(x), np.asarray(x).dtype)
-        if not isinstance(x, jax.ShapeDtypeStruct) else x,
+        lambda x: (
+            jax.ShapeDtypeStruct(np.shape(x), np.asarray(x).dtype) if not isinstance(x, jax.ShapeDtypeStruct) else x
+        ),
         like,
     )
 
@@ -105,14 +108,14 @@ def _restore_step(directory: str, abstract: Any, step: int) -> tuple[Any, str | 
     except Exception as err:  # orbax raises many types; report one clear reason
         _drop_closed_loop_reports()
         detail = " ".join(str(err).split())[:300]
-        return None, ("cannot be restored (corrupt, incomplete, or written for a different "
-                      f"configuration): {type(err).__name__}: {detail}")
+        return None, (
+            "cannot be restored (corrupt, incomplete, or written for a different "
+            f"configuration): {type(err).__name__}: {detail}"
+        )
     got = jax.tree.map(lambda x: (np.shape(x), np.asarray(x).dtype), restored)
     want = jax.tree.map(lambda x: (tuple(x.shape), x.dtype), abstract)
-    if (jax.tree.structure(got) != jax.tree.structure(want)
-            or jax.tree.leaves(got) != jax.tree.leaves(want)):
-        return None, ("does not match this configuration's state (different env, preset, "
-                      "learner or iteration count?)")
+    if jax.tree.structure(got) != jax.tree.structure(want) or jax.tree.leaves(got) != jax.tree.leaves(want):
+        return None, ("does not match this configuration's state (different env, preset, learner or iteration count?)")
     return restored, None
 
 
@@ -131,8 +134,7 @@ def restore(directory: str, like: Any, step: int | None = None) -> tuple[Any, in
     return restored, step
 
 
-def restore_latest_valid(directory: str, like: Any, alternatives: tuple = ()
-                         ) -> tuple[Any, int, list[tuple[int, str]]]:
+def restore_latest_valid(directory: str, like: Any, alternatives: tuple = ()) -> tuple[Any, int, list[tuple[int, str]]]:
     """Restore the newest checkpoint in ``directory`` that restores and matches ``like``, or,
     failing that, one of ``alternatives`` (other shapes the run's state had, e.g. before the run
     was extended to more iterations: see :mod:`fitjax.runs.restore`), tried in order per checkpoint.
@@ -160,7 +162,8 @@ def restore_latest_valid(directory: str, like: Any, alternatives: tuple = ()
         raise CheckpointError(f"checkpoint {step} in {directory!r} {reason}")
     raise CheckpointError(
         f"none of the {len(skipped)} checkpoints in {directory!r} restores: "
-        + "; ".join(f"checkpoint {s} {r}" for s, r in skipped))
+        + "; ".join(f"checkpoint {s} {r}" for s, r in skipped)
+    )
 
 
 def describe_skipped(directory: str, skipped: list[tuple[int, str]], used: int) -> str:
@@ -168,8 +171,10 @@ def describe_skipped(directory: str, skipped: list[tuple[int, str]], used: int) 
     steps = ", ".join(str(s) for s, _ in skipped)
     reasons = "; ".join(f"checkpoint {s} {r}" for s, r in skipped)
     plural = "s" if len(skipped) > 1 else ""
-    return (f"warning: skipped the newest checkpoint{plural} ({steps}) in {directory!r} and "
-            f"used checkpoint {used} instead: {reasons}")
+    return (
+        f"warning: skipped the newest checkpoint{plural} ({steps}) in {directory!r} and "
+        f"used checkpoint {used} instead: {reasons}"
+    )
 
 
 def set_aside(directory: str, steps: list[int]) -> str | None:

@@ -6,7 +6,8 @@ import json
 import math
 import os
 import platform
-from typing import Any, Iterable
+from collections.abc import Iterable
+from typing import Any
 
 import numpy as np
 
@@ -31,8 +32,9 @@ def git_state(directory: str | None = None) -> dict[str, str]:
 
     def git(*argv: str) -> str | None:
         try:
-            done = subprocess.run(["git", "-C", directory, *argv], capture_output=True,
-                                  text=True, timeout=10, stdin=subprocess.DEVNULL)
+            done = subprocess.run(
+                ["git", "-C", directory, *argv], capture_output=True, text=True, timeout=10, stdin=subprocess.DEVNULL
+            )
         except (OSError, subprocess.SubprocessError, ValueError):
             return None
         return done.stdout if done.returncode == 0 else None
@@ -54,10 +56,13 @@ def versions() -> dict[str, str]:
     source (see :func:`git_state`)."""
     from importlib.metadata import PackageNotFoundError, version
 
-    out = {"python": platform.python_version(), "machine": platform.machine(),
-           "processor": platform.processor() or platform.machine(), "cpus": str(os.cpu_count())}
-    for pkg in ("fitjax", "jax", "jaxlib", "mujoco", "mujoco-mjx", "flax", "optax",
-                "orbax-checkpoint", "numpy"):
+    out = {
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "processor": platform.processor() or platform.machine(),
+        "cpus": str(os.cpu_count()),
+    }
+    for pkg in ("fitjax", "jax", "jaxlib", "mujoco", "mujoco-mjx", "flax", "optax", "orbax-checkpoint", "numpy"):
         try:
             out[pkg] = version(pkg)
         except PackageNotFoundError:
@@ -76,15 +81,13 @@ def to_python(metrics: dict[str, Any]) -> dict[str, Any]:
             x = a.item()
             out[k] = None if isinstance(x, float) and not math.isfinite(x) else x
         else:
-            out[k] = [None if isinstance(x, float) and not math.isfinite(x) else x
-                      for x in a.reshape(-1).tolist()]
+            out[k] = [None if isinstance(x, float) and not math.isfinite(x) else x for x in a.reshape(-1).tolist()]
     return out
 
 
 def append_metrics(run_dir: str, rows: Iterable[dict[str, Any]]) -> None:
     with open(os.path.join(run_dir, METRICS_FILE), "a") as f:
-        for row in rows:
-            f.write(json.dumps(row) + "\n")
+        f.writelines(json.dumps(row) + "\n" for row in rows)
 
 
 def read_metrics(run_dir: str) -> list[dict[str, Any]]:
@@ -111,20 +114,20 @@ def truncate_metrics(run_dir: str, iterations: int) -> None:
         return
     rows = [r for r in read_metrics(run_dir) if r.get("iteration", 0) <= iterations]
     with open(path, "w") as f:
-        for row in rows:
-            f.write(json.dumps(row) + "\n")
+        f.writelines(json.dumps(row) + "\n" for row in rows)
 
 
 def summarize_returns(rows: list[dict[str, Any]], key: str, last: int = 3) -> str | None:
     """One line on how ``key`` moved over a run: first value, mean of the last ``last``, best."""
-    points = [(r["iteration"], r[key]) for r in rows
-              if r.get(key) is not None and math.isfinite(r[key])]
+    points = [(r["iteration"], r[key]) for r in rows if r.get(key) is not None and math.isfinite(r[key])]
     if not points:
         return None
     tail = [v for _, v in points[-last:]]
     best_it, best = max(points, key=lambda p: p[1])
-    return (f"{key}: iteration {points[0][0]} {points[0][1]:.1f} -> mean of the last "
-            f"{len(tail)} evaluated {sum(tail) / len(tail):.1f} (best {best:.1f} at iteration {best_it})")
+    return (
+        f"{key}: iteration {points[0][0]} {points[0][1]:.1f} -> mean of the last "
+        f"{len(tail)} evaluated {sum(tail) / len(tail):.1f} (best {best:.1f} at iteration {best_it})"
+    )
 
 
 def final_evaluations(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
@@ -147,8 +150,7 @@ def final_evaluations(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     return out
 
 
-def run_summary(config, seed: int, rows: list[dict[str, Any]], commit: str = "unknown"
-                ) -> dict[str, Any]:
+def run_summary(config, seed: int, rows: list[dict[str, Any]], commit: str = "unknown") -> dict[str, Any]:
     """What a finished (or interrupted) run reached: its final evaluations, collection returns,
     wall-clock and the commit it ran at. Paths inside are never absolute."""
     completed = max((r.get("iteration", 0) for r in rows), default=0)
@@ -163,8 +165,7 @@ def run_summary(config, seed: int, rows: list[dict[str, Any]], commit: str = "un
         "iterations_completed": completed,
         "finished": completed >= config.iterations,
         "final": final_evaluations(rows),
-        "collection_return_last10_mean": (sum(collection[-10:]) / len(collection[-10:])
-                                          if collection else None),
+        "collection_return_last10_mean": (sum(collection[-10:]) / len(collection[-10:]) if collection else None),
         "train_seconds": float(sum(r.get("seconds") or 0.0 for r in rows)),
         "commit": commit,
     }
@@ -189,8 +190,9 @@ def format_final(summary: dict[str, Any]) -> str:
     lines = []
     for who, r in summary["final"].items():
         std = f" ± {r['return_std']:.1f}" if r.get("return_std") is not None else ""
-        dist = (f", final distance {r['final_distance_mean']:.3f} m"
-                if r.get("final_distance_mean") is not None else "")
-        lines.append(f"final {who} (iteration {r['iteration']}, {r['episodes']} evaluation "
-                     f"episodes): return {r['return_mean']:.1f}{std}{dist}")
+        dist = f", final distance {r['final_distance_mean']:.3f} m" if r.get("final_distance_mean") is not None else ""
+        lines.append(
+            f"final {who} (iteration {r['iteration']}, {r['episodes']} evaluation "
+            f"episodes): return {r['return_mean']:.1f}{std}{dist}"
+        )
     return "\n".join(lines) or "final: no evaluation ran"

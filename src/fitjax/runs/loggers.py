@@ -22,8 +22,10 @@ import uuid
 from typing import Any
 
 KINDS = ("none", "tensorboard", "wandb")
-_PACKAGES = {"tensorboard": ("tensorboardX", "tensorboard", "tensorboardX"),
-             "wandb": ("wandb", "wandb", "wandb")}  # kind: (module, extra, pip package)
+_PACKAGES = {
+    "tensorboard": ("tensorboardX", "tensorboard", "tensorboardX"),
+    "wandb": ("wandb", "wandb", "wandb"),
+}  # kind: (module, extra, pip package)
 
 
 class LoggerUnavailable(ImportError):
@@ -45,7 +47,8 @@ def require(kind: str) -> None:
         why = "which is not installed" if missing else f"which does not import ({err})"
         raise LoggerUnavailable(
             f"--logger {kind} needs the {package} package, {why}: "
-            f"pip install 'fitjax[{extra}]' (or: pip install {package})") from None
+            f"pip install 'fitjax[{extra}]' (or: pip install {package})"
+        ) from None
 
 
 def scalars(metrics: dict[str, Any]) -> dict[str, float]:
@@ -54,8 +57,7 @@ def scalars(metrics: dict[str, Any]) -> dict[str, float]:
     out = {}
     for key, value in metrics.items():
         if isinstance(value, (list, tuple)):
-            xs = [float(x) for x in value
-                  if isinstance(x, (int, float)) and math.isfinite(float(x))]
+            xs = [float(x) for x in value if isinstance(x, (int, float)) and math.isfinite(float(x))]
             if not xs:
                 continue
             value = sum(xs) / len(xs)
@@ -141,8 +143,7 @@ class WandbLogger:
         self._run.finish()
 
 
-def make_logger(kind: str, run_dir: str, config: dict[str, Any],
-                resume_step: int | None = None):
+def make_logger(kind: str, run_dir: str, config: dict[str, Any], resume_step: int | None = None):
     """A logger of ``kind`` (one of :data:`KINDS`) writing into ``run_dir``; ``config`` (a
     JSON-able dict) is recorded once, unless the run is resumed from ``resume_step``.
 

@@ -12,8 +12,12 @@ import sys
 from fitjax.runs import read_metrics
 
 # (metric, label, line style, alpha)
-CURVES = (("learner_return", "learner", "-", 1.0), ("supervisor_return", "supervisor", "--", 1.0),
-          ("pets_return", "PETS", ":", 1.0), ("collection_return", "collection rollout", "-", 0.35))
+CURVES = (
+    ("learner_return", "learner", "-", 1.0),
+    ("supervisor_return", "supervisor", "--", 1.0),
+    ("pets_return", "PETS", ":", 1.0),
+    ("collection_return", "collection rollout", "-", 0.35),
+)
 
 
 def robust_lower_limit(values, spread: float = 6.0) -> float | None:
@@ -60,15 +64,28 @@ def plot_returns(run_dirs: list[str], out_path: str, title: str | None = None) -
             if pts:
                 xs, ys = zip(*pts)
                 all_ys.extend(ys)
-                ax.plot(xs, ys, style, marker="." if len(xs) < 30 else None, alpha=alpha,
-                        lw=1.0 if alpha < 1 else 1.5,
-                        label=f"{label} ({name})" if len(run_dirs) > 1 else label)
+                ax.plot(
+                    xs,
+                    ys,
+                    style,
+                    marker="." if len(xs) < 30 else None,
+                    alpha=alpha,
+                    lw=1.0 if alpha < 1 else 1.5,
+                    label=f"{label} ({name})" if len(run_dirs) > 1 else label,
+                )
                 drawn += 1
     for run in run_dirs:  # where a run was extended (docs/extending-runs.md)
         for at in _extended_from(run):
             ax.axvline(at + 0.5, color="gray", ls=":", lw=1)
-            ax.text(at + 0.5, 1.0, f" extended from {at}", transform=ax.get_xaxis_transform(),
-                    fontsize=7, color="gray", va="top")
+            ax.text(
+                at + 0.5,
+                1.0,
+                f" extended from {at}",
+                transform=ax.get_xaxis_transform(),
+                fontsize=7,
+                color="gray",
+                va="top",
+            )
     if not drawn:
         plt.close(fig)
         raise ValueError(f"no return curves in {run_dirs}")

@@ -20,7 +20,8 @@ import dataclasses
 import json
 import os
 import sys
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -47,12 +48,10 @@ def _grow_leading(x, rows: int):
 
 
 def _signature(tree):
-    return (jax.tree.structure(tree),
-            [(tuple(jnp.shape(x)), jnp.dtype(x.dtype)) for x in jax.tree.leaves(tree)])
+    return (jax.tree.structure(tree), [(tuple(jnp.shape(x)), jnp.dtype(x.dtype)) for x in jax.tree.leaves(tree)])
 
 
-def grow_state(state: FitState | PetsState, config: RunConfig, env, like: Any = None
-               ) -> FitState | PetsState:
+def grow_state(state: FitState | PetsState, config: RunConfig, env, like: Any = None) -> FitState | PetsState:
     """``state`` (of the same run, created with at most ``config.iterations`` iterations) with
     its buffers (and FIT's ``learner_history``) grown with zero rows to ``config``'s shapes;
     sizes, overflow flags and everything else are kept. Pure; ``like`` (optional) is
@@ -70,24 +69,29 @@ def grow_state(state: FitState | PetsState, config: RunConfig, env, like: Any = 
         rows = jax.tree.leaves(like.learner_history)[0].shape[0]
         grown = grown.replace(
             dagger=buffer_grow(state.dagger, like.dagger.capacity),
-            learner_history=jax.tree.map(lambda h: _grow_leading(h, rows), state.learner_history))
+            learner_history=jax.tree.map(lambda h: _grow_leading(h, rows), state.learner_history),
+        )
     if _signature(grown) != _signature(like):
-        raise ValueError("the state does not match the configuration in more than its "
-                         "iteration count (different env, preset or learner?)")
+        raise ValueError(
+            "the state does not match the configuration in more than its "
+            "iteration count (different env, preset or learner?)"
+        )
     return grown
 
 
-def restore_latest(ckpt_dir: str, config: RunConfig, env,
-                   previous_iterations: Sequence[int] = (), like: Any = None
-                   ) -> tuple[Any, int, list[tuple[int, str]]]:
+def restore_latest(
+    ckpt_dir: str, config: RunConfig, env, previous_iterations: Sequence[int] = (), like: Any = None
+) -> tuple[Any, int, list[tuple[int, str]]]:
     """``(state, step, skipped)`` like :func:`fitjax.runs.checkpoint.restore_latest_valid` for a run
     now configured as ``config``: each checkpoint (newest first) is tried with ``config``'s
     shapes and then with those of the run's earlier iteration counts ``previous_iterations``
     (config.json's ``extended_from``), and the state restored is grown to ``config``."""
     like = state_shapes(config, env) if like is None else like
-    earlier = [state_shapes(dataclasses.replace(config, iterations=n), env)
-               for n in sorted(set(previous_iterations), reverse=True)
-               if n < config.iterations]
+    earlier = [
+        state_shapes(dataclasses.replace(config, iterations=n), env)
+        for n in sorted(set(previous_iterations), reverse=True)
+        if n < config.iterations
+    ]
     state, step, skipped = checkpoint.restore_latest_valid(ckpt_dir, like, tuple(earlier))
     state = grow_state(state, config, env, like)
     return state, step, skipped
@@ -111,8 +115,7 @@ def restore_run(run_dir: str):
     env, init, _ = make_algorithm(cfg)
     like = jax.eval_shape(init, jax.random.PRNGKey(0))
     ckpt_dir = os.path.join(os.path.abspath(run_dir), folder.CHECKPOINT_DIR)
-    state, step, skipped = restore_latest(ckpt_dir, cfg, env, saved.get("extended_from", ()),
-                                          like=like)
+    state, step, skipped = restore_latest(ckpt_dir, cfg, env, saved.get("extended_from", ()), like=like)
     if skipped:
         print(checkpoint.describe_skipped(ckpt_dir, skipped, step), file=sys.stderr)
     return cfg, env, state, step

@@ -9,9 +9,15 @@ import jax
 import jax.numpy as jnp
 
 from fitjax.core.buffer import Buffer, buffer_add, buffer_init
-from fitjax.supervisor.ensemble import Ensemble, EnsembleConfig, EnsembleState, make_ensemble
-from fitjax.supervisor.planner import Planner, PlannerConfig, make_planner
 from fitjax.core.rollout import Trajectory, batched_episodes, uniform_random_policy
+from fitjax.supervisor.ensemble import (
+    Ensemble,
+    EnsembleConfig,
+    EnsembleState,
+    make_ensemble,
+)
+from fitjax.supervisor.model import check_particles
+from fitjax.supervisor.planner import Planner, PlannerConfig, make_planner
 
 
 class Supervisor(NamedTuple):
@@ -26,16 +32,14 @@ class Supervisor(NamedTuple):
         act = jnp.zeros((self.env.action_size,), jnp.float32)
         return buffer_init(capacity, {"obs": obs, "action": act, "next_obs": obs})
 
-    def start(self, key: jax.Array, capacity: int, random_rollouts: int = 1
-              ) -> tuple[EnsembleState, Buffer, dict]:
+    def start(self, key: jax.Array, capacity: int, random_rollouts: int = 1) -> tuple[EnsembleState, Buffer, dict]:
         """PETS start: ``random_rollouts`` uniform-random rollouts (PETS: 1), then the first
         model fit (psi_1)."""
         if random_rollouts < 1:
             raise ValueError(f"random_rollouts must be >= 1, got {random_rollouts}")
         init_key, roll_key, train_key = jax.random.split(key, 3)
         ensemble_state = self.ensemble.init(init_key)
-        traj = batched_episodes(self.env, uniform_random_policy(self.env), None, roll_key,
-                                random_rollouts)
+        traj = batched_episodes(self.env, uniform_random_policy(self.env), None, roll_key, random_rollouts)
         transitions = add_transitions(self.empty_transitions(capacity), traj)
         ensemble_state, metrics = self.ensemble.train(ensemble_state, transitions, train_key)
         return ensemble_state, transitions, {"random_return": traj.returns.mean(), **metrics}
@@ -43,22 +47,15 @@ class Supervisor(NamedTuple):
 
 def make_supervisor(env, ensemble_config: EnsembleConfig, planner_config: PlannerConfig) -> Supervisor:
     """Build the ensemble (with the env's model-input hook) and the planner over it."""
-    if planner_config.num_particles % ensemble_config.num_members:
-        raise ValueError(
-            f"TS-inf binds particles to ensemble members: num_particles "
-            f"({planner_config.num_particles}) must be a multiple of num_members "
-            f"({ensemble_config.num_members})"
-        )
-    ensemble = make_ensemble(ensemble_config, env.observation_size, env.action_size,
-                             preprocess=env.model_input)
+    check_particles(planner_config.num_particles, ensemble_config.num_members)
+    ensemble = make_ensemble(ensemble_config, env.observation_size, env.action_size, preprocess=env.model_input)
     return Supervisor(env=env, ensemble=ensemble, planner=make_planner(env, planner_config))
 
 
 def add_transitions(buffer: Buffer, traj: Trajectory) -> Buffer:
     """Append every (obs, action, next_obs) of a batch of episodes."""
     flat = lambda x: x.reshape((-1,) + x.shape[2:])
-    return buffer_add(buffer, {"obs": flat(traj.obs), "action": flat(traj.actions),
-                               "next_obs": flat(traj.next_obs)})
+    return buffer_add(buffer, {"obs": flat(traj.obs), "action": flat(traj.actions), "next_obs": flat(traj.next_obs)})
 
 
 def supervisor_label_key(run_key: jax.Array) -> jax.Array:

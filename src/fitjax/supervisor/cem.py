@@ -11,7 +11,7 @@ drops below ``epsilon`` (checked before every iteration, as PETS does), and retu
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
@@ -39,9 +39,7 @@ class CEMConfig:
         if self.population < 1:
             raise ValueError(f"CEM population must be >= 1, got {self.population}")
         if not 1 <= self.elites <= self.population:
-            raise ValueError(
-                f"CEM elites must be in [1, population={self.population}], got {self.elites}"
-            )
+            raise ValueError(f"CEM elites must be in [1, population={self.population}], got {self.elites}")
         if self.iterations < 1:
             raise ValueError(f"CEM iterations must be >= 1, got {self.iterations}")
         if not 0.0 <= self.alpha < 1.0:

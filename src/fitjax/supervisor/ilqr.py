@@ -19,12 +19,14 @@ number of iterations in ``lax.scan`` keeps ``solve`` vmappable over start states
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable, NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from fitjax.core.rollout import Trajectory
+from fitjax.supervisor.planner import perfect_model
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,14 +44,17 @@ class ILQRConfig:
 
     def __post_init__(self):
         if self.horizon < 1 or self.iterations < 0 or self.mu_tries < 1:
-            raise ValueError(f"need horizon >= 1, iterations >= 0 and mu_tries >= 1, got "
-                             f"{self.horizon}, {self.iterations}, {self.mu_tries}")
+            raise ValueError(
+                f"need horizon >= 1, iterations >= 0 and mu_tries >= 1, got "
+                f"{self.horizon}, {self.iterations}, {self.mu_tries}"
+            )
         if not self.alphas or any(a <= 0 for a in self.alphas):
-            raise ValueError(f"alphas must be a non-empty tuple of positive floats, got "
-                             f"{self.alphas}")
+            raise ValueError(f"alphas must be a non-empty tuple of positive floats, got {self.alphas}")
         if not 0 < self.mu_min <= self.mu_init <= self.mu_max or self.mu_factor <= 1:
-            raise ValueError("need 0 < mu_min <= mu_init <= mu_max and mu_factor > 1, got "
-                             f"{self.mu_min}, {self.mu_init}, {self.mu_max}, {self.mu_factor}")
+            raise ValueError(
+                "need 0 < mu_min <= mu_init <= mu_max and mu_factor > 1, got "
+                f"{self.mu_min}, {self.mu_init}, {self.mu_max}, {self.mu_factor}"
+            )
 
 
 class ILQRInfo(NamedTuple):
@@ -80,14 +85,13 @@ def zero_actions(env, config: ILQRConfig) -> jax.Array:
 
 def make_dynamics(env) -> Callable[[jax.Array, jax.Array], jax.Array]:
     """``f(obs[O], action[A]) -> next_obs[O]``: the true MJX step from an observation."""
-    from fitjax.supervisor.planner import perfect_model
-
     model = perfect_model(env)
     return lambda obs, action: model.predict(model.params, obs[None], action[None], None)[0]
 
 
-def make_ilqr(env, config: ILQRConfig = ILQRConfig(),
-              terminal_cost: Callable[[jax.Array], jax.Array] | None = None) -> ILQR:
+def make_ilqr(
+    env, config: ILQRConfig = ILQRConfig(), terminal_cost: Callable[[jax.Array], jax.Array] | None = None
+) -> ILQR:
     """Build iLQR for ``env`` (needs ``cost``, ``action_low/high``, ``qpos_qvel_from_obs``,
     ``pipeline_init``/``pipeline_step``). ``terminal_cost(obs) -> scalar`` is optional."""
     low = jnp.asarray(env.action_low, jnp.float32)
@@ -99,7 +103,7 @@ def make_ilqr(env, config: ILQRConfig = ILQRConfig(),
     mu_steps = config.mu_factor ** jnp.arange(config.mu_tries, dtype=jnp.float32)
 
     def stage(w):  # w = [x, u, y]
-        return env.cost(w[:o], w[o:o + a], w[o + a:])
+        return env.cost(w[:o], w[o : o + a], w[o + a :])
 
     stage_grad, stage_hess = jax.grad(stage), jax.hessian(stage)
     jac = jax.vmap(jax.jacfwd(lambda z: f(z[:o], z[o:])))
@@ -125,8 +129,7 @@ def make_ilqr(env, config: ILQRConfig = ILQRConfig(),
         n = o + a
         lz = g[:, :n] + jnp.einsum("tyz,ty->tz", jz, g[:, n:])
         czy = h[:, :n, n:]
-        lzz = (h[:, :n, :n] + czy @ jz + jnp.swapaxes(czy @ jz, 1, 2)
-               + jnp.swapaxes(jz, 1, 2) @ h[:, n:, n:] @ jz)
+        lzz = h[:, :n, :n] + czy @ jz + jnp.swapaxes(czy @ jz, 1, 2) + jnp.swapaxes(jz, 1, 2) @ h[:, n:, n:] @ jz
         return jz, lz, lzz, jax.grad(phi)(xs[-1]), jax.hessian(phi)(xs[-1])
 
     def backward(lin, mu):
@@ -142,15 +145,14 @@ def make_ilqr(env, config: ILQRConfig = ILQRConfig(),
             quu = ltt[o:, o:] + fu.T @ vxx @ fu
             qux = ltt[o:, :o] + fu.T @ vxx @ fx
             chol = jnp.linalg.cholesky(quu + mu * jnp.eye(a, dtype=quu.dtype))
-            solve = lambda b: jax.scipy.linalg.cho_solve((chol, True), b)  # noqa: E731
+            solve = lambda b: jax.scipy.linalg.cho_solve((chol, True), b)
             kt, kk = -solve(qu), -solve(qux)
             ok = ok & jnp.all(jnp.isfinite(chol))
             vx = qx + kk.T @ quu @ kt + kk.T @ qu + qux.T @ kt
             vxx = qxx + kk.T @ quu @ kk + kk.T @ qux + qux.T @ kk
             return (vx, 0.5 * (vxx + vxx.T), ok), (kt, kk)
 
-        (_, _, ok), (k, gains) = jax.lax.scan(step, (vx, vxx, jnp.array(True)), (jz, lz, lzz),
-                                              reverse=True)
+        (_, _, ok), (k, gains) = jax.lax.scan(step, (vx, vxx, jnp.array(True)), (jz, lz, lzz), reverse=True)
         ok = ok & jnp.all(jnp.isfinite(k)) & jnp.all(jnp.isfinite(gains))
         return jnp.where(ok, k, 0.0), jnp.where(ok, gains, 0.0), ok
 
@@ -173,9 +175,11 @@ def make_ilqr(env, config: ILQRConfig = ILQRConfig(),
             xs = jnp.where(take, cand_x[best], xs)
             us = jnp.where(take, cand_u[best], us)
             cost = jnp.where(take, cand_c[best], cost)
-            mu = jnp.where(first, mu, jnp.clip(
-                jnp.where(take, mu / config.mu_factor, mu * config.mu_factor),
-                config.mu_min, config.mu_max))
+            mu = jnp.where(
+                first,
+                mu,
+                jnp.clip(jnp.where(take, mu / config.mu_factor, mu * config.mu_factor), config.mu_min, config.mu_max),
+            )
             accepted = accepted + (take & ~first).astype(jnp.int32)
             # Backward passes for μ, μ·factor, ... at once; the smallest μ whose Cholesky
             # factorisations all succeed wins (zero gains if none does).
@@ -186,13 +190,21 @@ def make_ilqr(env, config: ILQRConfig = ILQRConfig(),
             mu = jnp.minimum(mu * mu_steps[pick], config.mu_max)
             return (xs, us, cost, k, gains, mu, accepted), cost
 
-        init = (jnp.zeros((h + 1, o), jnp.float32), u0, jnp.asarray(jnp.inf, jnp.float32),
-                jnp.zeros((h, a), jnp.float32), jnp.zeros((h, a, o), jnp.float32),
-                jnp.asarray(config.mu_init, jnp.float32), jnp.int32(0))
+        init = (
+            jnp.zeros((h + 1, o), jnp.float32),
+            u0,
+            jnp.asarray(jnp.inf, jnp.float32),
+            jnp.zeros((h, a), jnp.float32),
+            jnp.zeros((h, a, o), jnp.float32),
+            jnp.asarray(config.mu_init, jnp.float32),
+            jnp.int32(0),
+        )
         (xs, us, final, _, gains, mu, accepted), costs = jax.lax.scan(
-            iteration, init, None, length=config.iterations + 1)
-        return us, ILQRInfo(initial_cost=costs[0], cost=final, costs=costs[1:], mu=mu,
-                            accepted=accepted, states=xs, gains=gains)
+            iteration, init, None, length=config.iterations + 1
+        )
+        return us, ILQRInfo(
+            initial_cost=costs[0], cost=final, costs=costs[1:], mu=mu, accepted=accepted, states=xs, gains=gains
+        )
 
     def policy(params, obs, key):
         del key
@@ -213,8 +225,7 @@ def label_states(ilqr: ILQR, states: jax.Array, init_actions: jax.Array) -> jax.
     return jax.vmap(lambda s: ilqr.solve(s, init_actions)[0][0])(states)
 
 
-def mpc_episode(env, ilqr: ILQR, key: jax.Array, init_actions: jax.Array,
-                steps: int | None = None) -> Trajectory:
+def mpc_episode(env, ilqr: ILQR, key: jax.Array, init_actions: jax.Array, steps: int | None = None) -> Trajectory:
     """Receding-horizon iLQR in the real env for ``steps`` (default ``env.horizon``) steps:
     solve from the current state, apply the first action, warm start from the shifted
     solution. Pure (``lax.scan``); jit it with ``env``/``ilqr``/``steps`` static."""
@@ -224,11 +235,9 @@ def mpc_episode(env, ilqr: ILQR, key: jax.Array, init_actions: jax.Array,
         state, warm = carry
         actions, _ = ilqr.solve(state.obs, warm)
         next_state = env.step(state, actions[0])
-        return (next_state, shift(actions)), (state.obs, actions[0], next_state.reward,
-                                               next_state.obs)
+        return (next_state, shift(actions)), (state.obs, actions[0], next_state.reward, next_state.obs)
 
     _, (obs, actions, rewards, next_obs) = jax.lax.scan(
-        body, (state, jnp.asarray(init_actions, jnp.float32)), None,
-        length=env.horizon if steps is None else steps)
-    return Trajectory(obs=obs, actions=actions, rewards=rewards, next_obs=next_obs,
-                      returns=jnp.sum(rewards))
+        body, (state, jnp.asarray(init_actions, jnp.float32)), None, length=env.horizon if steps is None else steps
+    )
+    return Trajectory(obs=obs, actions=actions, rewards=rewards, next_obs=next_obs, returns=jnp.sum(rewards))

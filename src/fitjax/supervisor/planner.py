@@ -15,7 +15,7 @@ was given, as PETS does, whatever the model predicts for those dims.
 
 Models are duck-typed: anything with ``predict(params, obs[P, O], act[P, A], noise) ->
 next_obs[P, O]``, ``params`` and optionally ``draw(key, P) -> noise``
-(``fitjax.supervisor.ensemble.DynamicsModel``; without ``draw`` the noise is the step's PRNG key). The
+(``fitjax.supervisor.model.DynamicsModel``; without ``draw`` the noise is the step's PRNG key). The
 noise of all ``horizon`` steps is drawn before each rollout. ``predict`` must be a static,
 hashable field; reuse the same model object structure to avoid recompiling.
 """
@@ -23,14 +23,16 @@ hashable field; reuse the same model object structure to avoid recompiling.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable, NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from fitjax.supervisor.cem import CEMConfig, CEMInfo, cem_minimize
-from fitjax.supervisor.ensemble import draw_noise
+from fitjax.core.chunks import first_axis_chunks
 from fitjax.core.rollout import Trajectory
+from fitjax.supervisor.cem import CEMConfig, CEMInfo, cem_minimize
+from fitjax.supervisor.model import DynamicsModel, draw_noise
 
 LABEL_STARTS = ("scratch", "learner", "sequential")
 
@@ -75,14 +77,11 @@ class PlannerConfig:
         if not isinstance(self.cem, CEMConfig):
             raise ValueError(f"PlannerConfig.cem must be a CEMConfig, got {type(self.cem)}")
         if self.label_cem is not None and not isinstance(self.label_cem, CEMConfig):
-            raise ValueError(f"PlannerConfig.label_cem must be a CEMConfig or None, got "
-                             f"{type(self.label_cem)}")
+            raise ValueError(f"PlannerConfig.label_cem must be a CEMConfig or None, got {type(self.label_cem)}")
         if self.label_start not in LABEL_STARTS:
-            raise ValueError(f"unknown label start {self.label_start!r}; choose from "
-                             f"{', '.join(LABEL_STARTS)}")
+            raise ValueError(f"unknown label start {self.label_start!r}; choose from {', '.join(LABEL_STARTS)}")
         if not 0.0 < self.warm_start_variance <= 1.0:
-            raise ValueError(f"PlannerConfig.warm_start_variance must be in (0, 1], got "
-                             f"{self.warm_start_variance}")
+            raise ValueError(f"PlannerConfig.warm_start_variance must be in (0, 1], got {self.warm_start_variance}")
 
     @property
     def labels(self) -> CEMConfig:
@@ -114,22 +113,6 @@ class Planner(NamedTuple):
     config: PlannerConfig
     # [H, A] PETS's initial solution: the action bounds' midpoint tiled over the horizon
     initial_mean: jax.Array
-
-
-def pad_to_multiple(x: jax.Array, multiple: int) -> jax.Array:
-    """Pad ``x[N, ...]`` with copies of its last row to a multiple of ``multiple`` rows."""
-    n = x.shape[0]
-    if n < 1:
-        raise ValueError("cannot pad an empty array")
-    pad = -n % multiple
-    if not pad:
-        return x
-    return jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)], axis=0)
-
-
-def _first_axis_chunks(x: jax.Array, num_chunks: int, chunk: int) -> jax.Array:
-    """Pad ``x[N, ...]`` with copies of its last row to ``num_chunks * chunk`` rows, then split."""
-    return pad_to_multiple(x, chunk).reshape(num_chunks, chunk, *x.shape[1:])
 
 
 def learner_warm_starts(actions: jax.Array, horizon: int, fill: jax.Array) -> jax.Array:
@@ -187,9 +170,13 @@ def make_planner(env, config: PlannerConfig = PlannerConfig()) -> Planner:
         # Summed over steps and averaged over particles as a matrix-vector product, not a
         # reduce: XLA:CPU fuses the whole cost computation into a reduction loop, which it does
         # not vectorise (4-5x slower for Reacher's kinematics; a cpu-preset plan ~4% faster).
-        return jnp.einsum("hp,h,p->", costs, jnp.ones(horizon, jnp.float32),
-                          jnp.full(num_particles, 1.0 / num_particles, jnp.float32),
-                          precision=jax.lax.Precision.HIGHEST)
+        return jnp.einsum(
+            "hp,h,p->",
+            costs,
+            jnp.ones(horizon, jnp.float32),
+            jnp.full(num_particles, 1.0 / num_particles, jnp.float32),
+            precision=jax.lax.Precision.HIGHEST,
+        )
 
     def score(model, obs, samples, key):
         """TS-inf costs ``[N]`` of candidate sequences ``samples[N, H, A]`` from ``obs``."""
@@ -216,17 +203,19 @@ def make_planner(env, config: PlannerConfig = PlannerConfig()) -> Planner:
             raise ValueError(f"relabel_keyed: {n} states but {keys.shape[0]} keys")
         warm = init_means is not None
         if warm and init_means.shape != (n, horizon, low.shape[0]):
-            raise ValueError(f"relabel_keyed: init_means has shape {init_means.shape}, "
-                             f"expected {(n, horizon, low.shape[0])}")
-        starts = jnp.asarray(init_means, jnp.float32) if warm else jnp.broadcast_to(
-            initial_mean, (n, *initial_mean.shape))
+            raise ValueError(
+                f"relabel_keyed: init_means has shape {init_means.shape}, expected {(n, horizon, low.shape[0])}"
+            )
+        starts = (
+            jnp.asarray(init_means, jnp.float32) if warm else jnp.broadcast_to(initial_mean, (n, *initial_mean.shape))
+        )
         chunk = max(1, min(config.relabel_chunk if chunk is None else chunk, n))
         num_chunks = -(-n // chunk)
 
         def first_action(obs, k, start):
             return plan(model, obs, k, start, warm, config.labels)[0][0]
 
-        chunked = tuple(_first_axis_chunks(x, num_chunks, chunk) for x in (states, keys, starts))
+        chunked = tuple(first_axis_chunks(x, num_chunks, chunk) for x in (states, keys, starts))
         actions = jax.lax.map(lambda xs: jax.vmap(first_action)(*xs), chunked)
         return actions.reshape(num_chunks * chunk, -1)[:n]
 
@@ -276,20 +265,26 @@ def make_planner(env, config: PlannerConfig = PlannerConfig()) -> Planner:
             solution = plan(model, state.obs, step_key, solution, warm)[0]
             action = solution[0]
             next_state = env.step(state, action)
-            return ((next_state, shift(solution), jnp.bool_(True)),
-                    (state.obs, action, next_state.reward, next_state.obs))
+            return (
+                (next_state, shift(solution), jnp.bool_(True)),
+                (state.obs, action, next_state.reward, next_state.obs),
+            )
 
         _, (obs, actions, rewards, next_obs) = jax.lax.scan(
             body, (state, initial_mean, jnp.bool_(False)), jax.random.split(plan_key, env.horizon)
         )
-        return Trajectory(obs=obs, actions=actions, rewards=rewards, next_obs=next_obs,
-                          returns=jnp.sum(rewards))
+        return Trajectory(obs=obs, actions=actions, rewards=rewards, next_obs=next_obs, returns=jnp.sum(rewards))
 
-    return Planner(plan=jax.jit(plan, static_argnames="cem"), relabel=jax.jit(relabel),
-                   relabel_keyed=jax.jit(relabel_keyed, static_argnames="chunk"),
-                   label_trajectories=jax.jit(label_trajectories),
-                   mpc_episode=jax.jit(mpc_episode), score=jax.jit(score),
-                   initial_mean=initial_mean, config=config)
+    return Planner(
+        plan=jax.jit(plan, static_argnames="cem"),
+        relabel=jax.jit(relabel),
+        relabel_keyed=jax.jit(relabel_keyed, static_argnames="chunk"),
+        label_trajectories=jax.jit(label_trajectories),
+        mpc_episode=jax.jit(mpc_episode),
+        score=jax.jit(score),
+        initial_mean=initial_mean,
+        config=config,
+    )
 
 
 def perfect_model(env) -> Any:
@@ -299,7 +294,6 @@ def perfect_model(env) -> Any:
     ``env.pipeline_init`` and advanced with ``env.pipeline_step``. Build it once per env: each
     call makes a new ``predict`` and so a new compilation of the planner.
     """
-    from fitjax.supervisor.ensemble import DynamicsModel
 
     if not hasattr(env, "qpos_qvel_from_obs"):
         raise ValueError(f"{env!r} has no qpos_qvel_from_obs; a perfect model needs it")

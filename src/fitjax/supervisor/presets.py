@@ -20,7 +20,7 @@ from __future__ import annotations
 import dataclasses
 
 from fitjax.supervisor.cem import CEMConfig
-from fitjax.supervisor.ensemble import EnsembleConfig
+from fitjax.supervisor.network import EnsembleConfig
 from fitjax.supervisor.planner import PlannerConfig
 
 PRESETS = ("paper", "pets", "cpu", "smoke")
@@ -60,8 +60,11 @@ class Preset:
             + (", shared noise" if p.shared_noise else "")
             + (f", warm-start variance x{p.warm_start_variance:g}" if p.warm_start_variance != 1 else "")
             + (f"; labels from {p.label_start}" if p.label_start != "scratch" else "")
-            + (f", label CEM {p.labels.population}/{p.labels.elites} x {p.labels.iterations} it"
-               if p.label_cem is not None else "")
+            + (
+                f", label CEM {p.labels.population}/{p.labels.elites} x {p.labels.iterations} it"
+                if p.label_cem is not None
+                else ""
+            )
             + f"; {self.random_rollouts} random start rollout(s)"
         )
 
@@ -71,22 +74,26 @@ def get_preset(name: str, env_name: str) -> Preset:
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; known presets: {', '.join(PRESETS)}")
     if env_name not in _PETS_TASK:
-        raise ValueError(
-            f"no presets for environment {env_name!r}; presets exist for: {', '.join(sorted(_PETS_TASK))}"
-        )
+        raise ValueError(f"no presets for environment {env_name!r}; presets exist for: {', '.join(sorted(_PETS_TASK))}")
     hidden, decays, lr, population, elites = _PETS_TASK[env_name]
     cem = CEMConfig(population=population, elites=elites, iterations=5, alpha=0.1, epsilon=1e-3)
     # relabel_chunk: states per vmapped chunk (fastest per state on 2 CPU cores, with the
     # ensemble evaluated member by member): pets, ms per relabelled state, chunk 1: 1423,
     # 2: 1501, 4: 1560; cpu (16 states): chunk 1: 122, 2: 106, 4: 97, 8: 92, 16: 108.
     if name == "pets":
-        ensemble = EnsembleConfig(num_members=5, hidden_sizes=hidden, weight_decays=decays,
-                                  learning_rate=lr, epochs=5, batch_size=32)
+        ensemble = EnsembleConfig(
+            num_members=5, hidden_sizes=hidden, weight_decays=decays, learning_rate=lr, epochs=5, batch_size=32
+        )
         planner = PlannerConfig(horizon=25, num_particles=20, cem=cem, relabel_chunk=1)
     elif name == "paper":
-        ensemble = EnsembleConfig(num_members=5, hidden_sizes=(500,) * 3,
-                                  weight_decays=_THREE_LAYER_DECAYS[env_name],
-                                  learning_rate=lr, epochs=5, batch_size=32)
+        ensemble = EnsembleConfig(
+            num_members=5,
+            hidden_sizes=(500,) * 3,
+            weight_decays=_THREE_LAYER_DECAYS[env_name],
+            learning_rate=lr,
+            epochs=5,
+            batch_size=32,
+        )
         planner = PlannerConfig(horizon=25, num_particles=20, cem=cem, relabel_chunk=1)
     elif name == "cpu":
         # Planning horizon stays at PETS's 25: with a perfect model, horizon 10-15 stalls the
@@ -98,15 +105,19 @@ def get_preset(name: str, env_name: str) -> Preset:
         # takes at least 2000 minibatch steps per fit: PETS's 5 epochs are only ~25-50 steps
         # on the first iterations' 150-300 transitions, and the first supervisors' MPC
         # returns were -1400..-2100 (worse than random) with them.
-        ensemble = EnsembleConfig(num_members=5, hidden_sizes=(200, 200),
-                                  weight_decays=(2.5e-4, 5e-4, 7.5e-4) if env_name != "cartpole"
-                                  else (1e-4, 2.5e-4, 5e-4),
-                                  learning_rate=lr, epochs=5, batch_size=32, min_steps=2000)
+        ensemble = EnsembleConfig(
+            num_members=5,
+            hidden_sizes=(200, 200),
+            weight_decays=(2.5e-4, 5e-4, 7.5e-4) if env_name != "cartpole" else (1e-4, 2.5e-4, 5e-4),
+            learning_rate=lr,
+            epochs=5,
+            batch_size=32,
+            min_steps=2000,
+        )
         # Warm starts (docs/warm-start.md): MPC re-plans from its shifted previous solution
         # with 1/16 of PETS's initial variance (Reacher, a 5-iteration model, 3 goals: -76.6
         # with PETS's, -48.7 with 1/16).
-        cem_cfg = CEMConfig(population=population, elites=elites, iterations=3, alpha=0.1,
-                            epsilon=1e-3)
+        cem_cfg = CEMConfig(population=population, elites=elites, iterations=3, alpha=0.1, epsilon=1e-3)
         # Labels: MPC's own plan at every visited state (the shifted previous solution along
         # the trajectory, "sequential") with one CEM iteration of 200 candidates / 20 elites:
         # the learner imitates the controller evaluated as its supervisor. Label cost under the
@@ -117,17 +128,30 @@ def get_preset(name: str, env_name: str) -> Preset:
         # as well (Reacher 0.99-1.01x) but tie the labels to the learner: in a real run the
         # label-learner gap fell 10x and the learner stalled (seed 0, iteration 25: -63 against
         # -52 for labels from scratch).
-        labels = dict(label_start="sequential",
-                      label_cem=dataclasses.replace(cem_cfg, iterations=1, population=200,
-                                                    elites=20))
-        planner = PlannerConfig(horizon=25, num_particles=5, shared_noise=True, relabel_chunk=8,
-                                cem=cem_cfg, warm_start_variance=1 / 16, **labels)
-    else:  # smoke
-        ensemble = EnsembleConfig(num_members=2, hidden_sizes=(32, 32),
-                                  weight_decays=(2.5e-5, 5e-5, 7.5e-5),
-                                  learning_rate=1e-3, epochs=2, batch_size=32)
+        labels = dict(
+            label_start="sequential", label_cem=dataclasses.replace(cem_cfg, iterations=1, population=200, elites=20)
+        )
         planner = PlannerConfig(
-            horizon=5, num_particles=2,
+            horizon=25,
+            num_particles=5,
+            shared_noise=True,
+            relabel_chunk=8,
+            cem=cem_cfg,
+            warm_start_variance=1 / 16,
+            **labels,
+        )
+    else:  # smoke
+        ensemble = EnsembleConfig(
+            num_members=2,
+            hidden_sizes=(32, 32),
+            weight_decays=(2.5e-5, 5e-5, 7.5e-5),
+            learning_rate=1e-3,
+            epochs=2,
+            batch_size=32,
+        )
+        planner = PlannerConfig(
+            horizon=5,
+            num_particles=2,
             cem=CEMConfig(population=32, elites=4, iterations=2, alpha=0.1, epsilon=1e-3),
         )
     # cpu: 10 uniform-random start episodes instead of PETS's 1. A first model fitted on one

@@ -1,0 +1,99 @@
+"""fitjax's CPU set-up is explicit: importing changes nothing, configure_cpu() sets the flags,
+and a process that runs without them is told (fitjax.cpu)."""
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from fitjax import cpu
+
+
+def _child(code: str, **env_vars: str) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "FITJAX_NO_XLA_FLAGS")}
+    env.update(env_vars)
+    return subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(code)], env=env, capture_output=True, text=True, timeout=300
+    )
+
+
+def test_missing_flags_and_configure_keep_the_users_flags(monkeypatch):
+    assert cpu.missing_xla_flags("") == list(cpu.DEFAULT_XLA_FLAGS)
+    assert cpu.missing_xla_flags("--xla_cpu_use_fusion_emitters=true") == [cpu.DEFAULT_XLA_FLAGS[1]]
+    # this process was configured by conftest: configuring again adds nothing and never
+    # overrides a flag the user set
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=true --my_flag=1")
+    flags = cpu.configure_cpu(cache=False)
+    assert flags.split() == ["--xla_cpu_use_fusion_emitters=true", "--my_flag=1", cpu.DEFAULT_XLA_FLAGS[1]]
+    assert cpu.configure_cpu(cache=False) == flags  # idempotent
+
+
+def test_import_changes_nothing_and_configure_cpu_sets_the_flags():
+    done = _child("""
+        import os, sys, io, contextlib
+        import fitjax
+        from fitjax import envs  # imports mujoco.mjx, quietly
+        print("FLAGS=" + os.environ.get("XLA_FLAGS", "<unset>"))
+        fitjax.configure_cpu(cache=False)
+        print("FLAGS=" + os.environ["XLA_FLAGS"])
+    """)
+    assert done.returncode == 0, done.stderr[-2000:]
+    lines = [x for x in done.stdout.splitlines()]
+    assert lines[0] == "FLAGS=<unset>"  # nothing else printed (no mjx/warp noise) before it
+    assert lines[1] == "FLAGS=" + " ".join(cpu.DEFAULT_XLA_FLAGS)
+    assert "CpuConfigWarning" not in done.stderr
+
+
+@pytest.mark.parametrize("case", ["forgot", "too_late"])
+def test_a_user_without_the_flags_is_told(case):
+    code = (
+        """
+        import warnings
+        import jax.numpy as jnp
+        import fitjax
+        from fitjax import envs
+        warnings.simplefilter("always")
+        jnp.zeros(1).block_until_ready()  # JAX started
+        """
+        + ("fitjax.configure_cpu(cache=False)\n" if case == "too_late" else "")
+        + """
+        env = envs.make("cartpole")
+        print("BUILT")
+    """
+    )
+    done = _child(code)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "BUILT" in done.stdout
+    assert done.stderr.count("CpuConfigWarning") == 1, done.stderr  # told once, not per env
+    assert "100x slower" in done.stderr
+    if case == "too_late":
+        assert "after JAX started its backend" in done.stderr
+
+
+def test_configured_or_opted_out_processes_are_not_warned():
+    configured = _child("""
+        import warnings
+        import fitjax
+        fitjax.configure_cpu(cache=False)
+        from fitjax import envs
+        warnings.simplefilter("error", fitjax.cpu.CpuConfigWarning)
+        envs.make("cartpole")
+        print("OK")
+    """)
+    assert configured.returncode == 0 and "OK" in configured.stdout, configured.stderr[-2000:]
+    opted_out = _child(
+        """
+        import os, warnings
+        import fitjax
+        fitjax.configure_cpu(cache=False)
+        from fitjax import envs
+        warnings.simplefilter("error", fitjax.cpu.CpuConfigWarning)
+        envs.make("cartpole")
+        print("FLAGS=" + os.environ.get("XLA_FLAGS", "<unset>"))
+    """,
+        FITJAX_NO_XLA_FLAGS="1",
+    )
+    assert opted_out.returncode == 0, opted_out.stderr[-2000:]
+    assert "FLAGS=<unset>" in opted_out.stdout

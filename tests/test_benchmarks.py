@@ -162,3 +162,35 @@ def test_wallclock_time_to_target_from_run_folders(tmp_path):
     assert wallclock.main(["--fit", *fit, "--pets", *pets, "--out", str(tmp_path / "out")]) == 0
     assert (tmp_path / "out" / "wallclock.png").exists()
     assert wallclock.main(["--fit", str(tmp_path / "missing"), "--pets", *pets]) == 2
+
+
+def test_compare_runs_ignores_only_the_wall_clock(tmp_path):
+    sys.path.insert(0, BENCH)
+    try:
+        import compare_runs
+    finally:
+        sys.path.remove(BENCH)
+    from fitjax import runs
+
+    rows = [
+        {"iteration": 1, "learner_return": -50.125, "seconds": 3.0},
+        {"iteration": 2, "learner_return": -40.5, "seconds": 2.0},
+    ]
+    for name, shift, secs in (("a", 0.0, 0.0), ("b", 0.0, 1.5), ("c", 1e-6, 0.0)):
+        (tmp_path / name).mkdir()
+        runs.append_metrics(
+            str(tmp_path / name),
+            [
+                {
+                    **r,
+                    "learner_return": r["learner_return"] + shift * (r["iteration"] == 2),
+                    "seconds": r["seconds"] + secs,
+                }
+                for r in rows
+            ],
+        )
+    assert compare_runs.main([str(tmp_path / "a"), str(tmp_path / "b")]) == 0  # seconds differ only
+    assert compare_runs.main([str(tmp_path / "a"), str(tmp_path / "c")]) == 1
+    assert compare_runs.differences(str(tmp_path / "a"), str(tmp_path / "c")) == [
+        "iteration 2: learner_return: -40.5 vs -40.499999"
+    ]

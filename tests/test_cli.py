@@ -29,6 +29,11 @@ def _run(argv, capsys=None):
         (["--label-start", "future"], "invalid choice"),
         (["--label-iterations", "0"], "CEM iterations must be >= 1"),
         (["--label-population", "0"], "population must be >= 1"),
+        (["--set", "planner.cem.populaton=3"], "CEMConfig has no setting 'populaton'"),
+        (["--set", "planner.cem.population=3.5"], "planner.cem.population takes an integer"),
+        (["--set", "ensemble=3"], "ensemble is a group of settings"),
+        (["--set", "beta"], "expected PATH=VALUE"),
+        (["--set", "ensemble.num_members=3"], "multiple of the number of ensemble members"),
     ],
 )
 def test_bad_flags_give_clear_errors(tmp_path, capsys, argv, message):
@@ -38,6 +43,39 @@ def test_bad_flags_give_clear_errors(tmp_path, capsys, argv, message):
     err = capsys.readouterr().err
     assert message in err
     assert "Traceback" not in err
+
+
+def test_set_reaches_every_field_and_show_config_lists_them(capsys):
+    from fitjax.algorithms.config import config_from_dict, setting_paths
+
+    args = cli.build_parser().parse_args(
+        [
+            "--preset",
+            "smoke",
+            "--population",
+            "64",
+            "--set",
+            "planner.cem.population=48",
+            "--set",
+            "ensemble.hidden_sizes=[16,16]",
+            "--set",
+            "ensemble.weight_decays=[0,0,0]",
+            "--set",
+            "learner.kind=mlp",
+            "--set",
+            "planner.label_start=sequential",
+        ]
+    )
+    cfg = cli.config_from_args(args)
+    # --set applies after the flags
+    assert cfg.planner.cem.population == 48 and cfg.planner.cem.elites == 4  # --population's elites
+    assert cfg.ensemble.hidden_sizes == (16, 16) and cfg.learner.kind == "mlp"
+    assert cfg.planner.label_start == "sequential"
+    assert config_from_dict(json.loads(cfg.to_json())) == cfg
+    assert cli.main(["--preset", "smoke", "--show-config", "--set", "beta=0.25"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert "beta=0.25" in lines and "planner.cem.population=32" in lines
+    assert len(lines) == len(setting_paths(cfg))  # every field, one line each
 
 
 def test_label_flags_set_the_planner():

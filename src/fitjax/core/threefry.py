@@ -7,8 +7,7 @@ Written out, the 20 rounds fuse into one vectorised loop: on the 2-core CPU this
 targets, 3.4 M random words took 4 ms instead of 21 ms. The draws are also computed as one flat
 vector and reshaped at the end: XLA:CPU vectorises a loop over a short innermost dimension
 (an observation's 17 numbers, an action's 7) poorly, and ``erf_inv`` ran 5x slower per element
-on ``[..., 7]`` arrays than on a flat one. Together they made a ``pets``-preset plan (PETS's
-fresh TS-inf noise per candidate) ~7% faster.
+on ``[..., 7]`` arrays than on a flat one (docs/performance.md).
 
 The functions reproduce ``jax.random.bits`` / ``normal`` / ``truncated_normal`` exactly
 (same key, same shape -> same bits) for JAX's default Threefry keys with

@@ -119,8 +119,7 @@ def soft_bound_logvar(raw: jax.Array, max_logvar: jax.Array, min_logvar: jax.Arr
 
 def swish(x: jax.Array) -> jax.Array:
     """``x * sigmoid(x)``, written as ``x * (1 + tanh(x / 2)) / 2`` (within 2e-6 of it in
-    float32): XLA:CPU evaluates this form faster than ``1 / (1 + exp(-x))``, which made the
-    network's hidden layers ~7% faster on the 2-core AVX-512 CPU this project targets."""
+    float32): XLA:CPU evaluates this form faster than ``1 / (1 + exp(-x))`` (docs/performance.md)."""
     return x * (0.5 + 0.5 * jnp.tanh(0.5 * x))
 
 

@@ -53,7 +53,7 @@ class PlannerConfig:
     # noise (PETS draws fresh noise per candidate). Each candidate's cost is still a TS-inf
     # estimate, but candidates are ranked on their actions rather than on their noise, and
     # the noise is drawn once per CEM iteration instead of once per candidate (on CPU the
-    # per-candidate draw was ~38% of a cpu-preset plan).
+    # per-candidate draw dominated a cpu-preset plan; docs/performance.md).
     shared_noise: bool = False
     # CEM's initial variance around a warm start (MPC's shifted previous solution, a label
     # started from the learner's actions), as a fraction of PETS's (ub - lb)^2 / 16. PETS: 1.
@@ -158,8 +158,8 @@ def make_planner(env, config: PlannerConfig = PlannerConfig()) -> Planner:
             return nxt, x
 
         # The scan stacks each step's *incoming* state: stacking the new one made XLA:CPU
-        # compute it twice (once for the carry, once fused into the stacking), and a cpu-preset
-        # plan was ~3% slower. The costs of all steps are then evaluated after the rollout, as
+        # compute it twice (once for the carry, once fused into the stacking). The costs of all
+        # steps are then evaluated after the rollout, as
         # one batch (a running total in the carry is updated in place, which XLA:CPU emits as
         # scalar code).
         last, before = jax.lax.scan(step, particles, (actions, noise))  # [H, P, O]
@@ -169,7 +169,7 @@ def make_planner(env, config: PlannerConfig = PlannerConfig()) -> Planner:
         costs = jax.vmap(step_cost)(before, acts, states)  # [H, P]
         # Summed over steps and averaged over particles as a matrix-vector product, not a
         # reduce: XLA:CPU fuses the whole cost computation into a reduction loop, which it does
-        # not vectorise (4-5x slower for Reacher's kinematics; a cpu-preset plan ~4% faster).
+        # not vectorise (docs/performance.md).
         return jnp.einsum(
             "hp,h,p->",
             costs,

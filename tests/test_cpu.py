@@ -6,6 +6,7 @@ import subprocess
 import sys
 import textwrap
 
+import jax
 import pytest
 
 from fitjax import cpu
@@ -22,10 +23,12 @@ def _child(code: str, **env_vars: str) -> subprocess.CompletedProcess:
 def test_missing_flags_and_configure_keep_the_users_flags(monkeypatch):
     assert cpu.missing_xla_flags("") == list(cpu.DEFAULT_XLA_FLAGS)
     assert cpu.missing_xla_flags("--xla_cpu_use_fusion_emitters=true") == [cpu.DEFAULT_XLA_FLAGS[1]]
-    # this process was configured by conftest: configuring again adds nothing and never
-    # overrides a flag the user set
+    # configuring appends only the missing flags and never overrides a flag the user set
+    jax.numpy.zeros(1).block_until_ready()  # JAX has started (before XLA_FLAGS changes below)
     monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=true --my_flag=1")
-    flags = cpu.configure_cpu(cache=False)
+    monkeypatch.setattr(cpu, "_warned", False)
+    with pytest.warns(cpu.CpuConfigWarning, match="cannot take effect"):  # JAX runs already
+        flags = cpu.configure_cpu(cache=False)
     assert flags.split() == ["--xla_cpu_use_fusion_emitters=true", "--my_flag=1", cpu.DEFAULT_XLA_FLAGS[1]]
     assert cpu.configure_cpu(cache=False) == flags  # idempotent
 
@@ -67,7 +70,7 @@ def test_a_user_without_the_flags_is_told(case):
     assert done.returncode == 0, done.stderr[-2000:]
     assert "BUILT" in done.stdout
     assert done.stderr.count("CpuConfigWarning") == 1, done.stderr  # told once, not per env
-    assert "100x slower" in done.stderr
+    assert "hundreds of times slower" in done.stderr
     if case == "too_late":
         assert "after JAX started its backend" in done.stderr
 

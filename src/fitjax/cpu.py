@@ -68,7 +68,7 @@ def configure_cpu(cache: bool | str = True) -> str:
             _warn(
                 f"fitjax.configure_cpu() was called after JAX started its backend, so the XLA "
                 f"CPU flags {' '.join(missing)} cannot take effect in this process; MJX "
-                f"rollouts and the planner can run 100x slower. Call it before any JAX work, "
+                f"rollouts can run hundreds of times slower. Call it before any JAX work, "
                 f"or set XLA_FLAGS before starting Python."
             )
         current = " ".join([current, *missing]).strip()
@@ -90,7 +90,7 @@ def warn_if_unconfigured() -> bool:
         return False
     _warn(
         f"fitjax is running on CPU without its XLA flags ({' '.join(missing_xla_flags())}): "
-        f"MJX rollouts and the planner can run 100x slower. Call fitjax.configure_cpu() "
+        f"MJX rollouts can run hundreds of times slower (a Reacher rollout: ~640x). Call fitjax.configure_cpu() "
         f"before any JAX work (train.py, the benchmarks and the tests do), or set "
         f"FITJAX_NO_XLA_FLAGS=1 to silence this."
     )

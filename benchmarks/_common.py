@@ -129,6 +129,21 @@ def _cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+MACHINE_COLUMNS = [
+    "machine",
+    "backend",
+    "jax",
+    "jaxlib",
+    "mujoco",
+    "mujoco_mjx",
+    "fitjax",
+    "python",
+    "xla_flags",
+    "load_avg_1m",
+    "date",
+]  # the keys of machine_info(), as CSV columns
+
+
 def machine_info() -> dict:
     """Flat dict describing the machine, versions and XLA settings (one CSV column each)."""
     v = runs.versions()

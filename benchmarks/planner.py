@@ -319,19 +319,7 @@ COLUMNS = [
     "relabel_reps",
     "peak_rss_mb",
 ]
-MACHINE_COLUMNS = [
-    "machine",
-    "backend",
-    "jax",
-    "jaxlib",
-    "mujoco",
-    "mujoco_mjx",
-    "fitjax",
-    "python",
-    "xla_flags",
-    "load_avg_1m",
-    "date",
-]
+MACHINE_COLUMNS = C.MACHINE_COLUMNS
 
 
 def main(argv=None):

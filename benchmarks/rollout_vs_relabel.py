@@ -390,19 +390,7 @@ CASE_COLUMNS = [
     "cem_iterations",
     "cem_population",
 ]
-MACHINE_COLUMNS = [
-    "machine",
-    "backend",
-    "jax",
-    "jaxlib",
-    "mujoco",
-    "mujoco_mjx",
-    "fitjax",
-    "python",
-    "xla_flags",
-    "load_avg_1m",
-    "date",
-]
+MACHINE_COLUMNS = C.MACHINE_COLUMNS
 
 
 def main(argv=None):

@@ -45,6 +45,7 @@ from typing import Any
 from fitjax import envs
 from fitjax.algorithms import evaluation
 from fitjax.runs import read_metrics
+from fitjax.runs.plotting import robust_lower_limit
 from fitjax.supervisor.presets import PRESETS
 
 PAPER_TABLE1 = {  # (learner, supervisor, PETS) final training returns after 100 iterations
@@ -343,11 +344,13 @@ def _draw_curves(ax, cells: list[dict], task: str, learner: str, baseline: float
         ("supervisor_return", fit, "supervisor", "C1"),
         ("pets_return", pets, "PETS", "C2"),
     )
+    shown = []
     for key, group, label, color in styles:
         curve = _curve(group, key) if group else None
         if curve is None:
             continue
         x, mean, lo, hi = curve
+        shown += list(mean)
         ax.plot(
             x,
             mean,
@@ -366,6 +369,12 @@ def _draw_curves(ax, cells: list[dict], task: str, learner: str, baseline: float
     ax.set_title(f"{task.capitalize()} returns, {'linear' if learner == 'linear' else 'MLP'} learner")
     ax.set_xlabel("iteration")
     ax.set_ylabel("return")
+    floor = robust_lower_limit(shown)  # an early blow-up (-3500) would flatten every curve
+    if floor is not None:
+        hidden = int(sum(bool(y < floor) for y in shown))
+        top = max(max(shown), *(PAPER_TABLE1.get((task, learner)) or ()))
+        ax.set_ylim(floor, top + 0.05 * (top - floor))
+        ax.set_ylabel(f"return (mean; {hidden} point{'s' * (hidden != 1)} below {floor:.0f} not shown)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
 

@@ -70,10 +70,14 @@ def test_every_module_is_in_the_architecture_doc():
     named = set(re.findall(r"`(fitjax(?:\.\w+)*)`", doc))
     missing = sorted(set(package_modules()) - named)
     assert not missing, f"docs/ARCHITECTURE.md does not describe: {missing}"
+    from fitjax import _moved
+
+    modules = set(package_modules())
+    # a name is a module, an attribute of a module below the root, or an old path kept one release
     stale = sorted(
         m
         for m in named
-        if m.count(".") and m not in package_modules() and not any(m.startswith(p + ".") for p in package_modules())
+        if m not in modules and m not in _moved.MOVED and not any(m.startswith(p + ".") for p in modules - {"fitjax"})
     )
     assert not stale, f"docs/ARCHITECTURE.md names modules that do not exist: {stale}"
 

@@ -3,8 +3,13 @@
     python benchmarks/wallclock.py --fit RUN [RUN ...] --pets RUN [RUN ...] \
         [--out benchmarks/results/wallclock] [--title TEXT]
 
-Each run's wall-clock is the cumulative ``seconds`` of its ``metrics.jsonl`` (every iteration
-as it ran, evaluation included; compile time excluded). The curves are FIT's
+Each run's wall-clock is the cumulative ``seconds`` of its ``metrics.jsonl`` (compile time
+excluded). By default the periodic MPC evaluations are taken out, since they are measurement,
+not training: FIT's supervisor evaluation and PETS's evaluation episodes (3 MPC episodes each,
+every ``--eval-supervisor-every`` iterations) run inside the compiled step of those iterations,
+so an evaluating iteration's seconds are replaced by the median of the non-evaluating
+iterations within 5 of it in the same run (the learner's own evaluation, a few policy episodes
+per iteration, is kept). ``--with-evaluation`` uses the raw seconds. The curves are FIT's
 ``learner_return`` and PETS's ``pets_return`` on the runs' fixed evaluation episodes
 (``fitjax.algorithms.evaluation``); several runs of one kind are drawn as their mean over the
 evaluations both have.
@@ -30,21 +35,41 @@ from fitjax.runs import read_metrics
 TOLERANCES = (0.05, 0.16)
 
 
-def curve(run_dir: str, key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+EVALUATION_KEYS = ("supervisor_return", "pets_return")  # the MPC evaluations inside a step
+WINDOW = 5
+
+
+def training_seconds(rows: list[dict]) -> np.ndarray:
+    """Each iteration's seconds with the MPC evaluation taken out: an evaluating iteration
+    gets the median of the non-evaluating ones within ``WINDOW`` iterations of it."""
+    raw = np.asarray([float(r.get("seconds") or 0.0) for r in rows])
+    evaluating = np.asarray([any(r.get(k) is not None for k in EVALUATION_KEYS) for r in rows])
+    out = raw.copy()
+    for i in np.nonzero(evaluating)[0]:
+        near = [j for j in range(max(0, i - WINDOW), min(len(rows), i + WINDOW + 1)) if not evaluating[j]]
+        if near:
+            out[i] = float(np.median(raw[near]))
+    return out
+
+
+def curve(run_dir: str, key: str, with_evaluation: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(iterations, cumulative seconds, returns) at the iterations where ``key`` was evaluated."""
     rows = read_metrics(run_dir)
     if not rows:
         raise ValueError(f"{run_dir!r} has no metrics")
-    seconds = np.cumsum([float(r.get("seconds") or 0.0) for r in rows])
+    if with_evaluation:
+        seconds = np.cumsum([float(r.get("seconds") or 0.0) for r in rows])
+    else:
+        seconds = np.cumsum(training_seconds(rows))
     at = [i for i, r in enumerate(rows) if r.get(key) is not None]
     if not at:
         raise ValueError(f"{run_dir!r} has no {key!r} evaluations")
     return (np.asarray([rows[i]["iteration"] for i in at]), seconds[at], np.asarray([float(rows[i][key]) for i in at]))
 
 
-def mean_curve(runs: list[str], key: str) -> dict:
+def mean_curve(runs: list[str], key: str, with_evaluation: bool = False) -> dict:
     """Mean over runs at the evaluated iterations they share (seconds and returns)."""
-    curves = [curve(r, key) for r in runs]
+    curves = [curve(r, key, with_evaluation) for r in runs]
     common = sorted(set.intersection(*(set(c[0].tolist()) for c in curves)))
     pick = lambda c, j: np.asarray([c[j][list(c[0]).index(i)] for i in common])
     seconds = np.stack([pick(c, 1) for c in curves])
@@ -63,8 +88,9 @@ def time_to(c: dict, target: float) -> float | None:
     return float(np.asarray(c["seconds"])[hit[0]]) if hit.size else None
 
 
-def compare(fit_runs: list[str], pets_runs: list[str]) -> dict:
-    fit, pets = mean_curve(fit_runs, "learner_return"), mean_curve(pets_runs, "pets_return")
+def compare(fit_runs: list[str], pets_runs: list[str], with_evaluation: bool = False) -> dict:
+    fit = mean_curve(fit_runs, "learner_return", with_evaluation)
+    pets = mean_curve(pets_runs, "pets_return", with_evaluation)
     target = max(float(fit["return"][-1]), float(pets["return"][-1]))
     t_fit, t_pets = time_to(fit, target), time_to(pets, target)
     near = {}
@@ -82,6 +108,7 @@ def compare(fit_runs: list[str], pets_runs: list[str]) -> dict:
         "pets": {k: np.asarray(v).tolist() for k, v in pets.items()},
         "fit_runs": [os.path.relpath(r) for r in fit_runs],
         "pets_runs": [os.path.relpath(r) for r in pets_runs],
+        "evaluation_seconds": "included" if with_evaluation else "excluded (estimated, see the docstring)",
         "target_return": target,
         "fit_seconds_to_target": t_fit,
         "pets_seconds_to_target": t_pets,
@@ -109,7 +136,8 @@ def plot(result: dict, path: str, title: str) -> None:
     everything = np.concatenate([result["fit"]["return"], result["pets"]["return"]])
     lo = np.percentile(everything, 5)
     ax.set_ylim(min(lo, result["target_return"]) - 10, max(everything.max(), result["target_return"]) + 5)
-    ax.set_xlabel("training wall-clock (minutes, this machine)")
+    counted = "evaluation included" if result.get("evaluation_seconds") == "included" else "MPC evaluation excluded"
+    ax.set_xlabel(f"training wall-clock (minutes, this machine; {counted})")
     ax.set_ylabel("return (fixed evaluation episodes)")
     ax.set_title(title, fontsize=10)
     ax.legend(fontsize=8)
@@ -125,9 +153,10 @@ def main(argv=None) -> int:
     p.add_argument("--pets", nargs="+", required=True, help="PETS run folders")
     p.add_argument("--out", default=os.path.join("benchmarks", "results", "wallclock"))
     p.add_argument("--title", default="FIT learner vs PETS: return against training wall-clock")
+    p.add_argument("--with-evaluation", action="store_true", help="count the periodic MPC evaluations too")
     args = p.parse_args(argv)
     try:
-        result = compare(args.fit, args.pets)
+        result = compare(args.fit, args.pets, args.with_evaluation)
     except (ValueError, FileNotFoundError) as err:
         print(f"wallclock: error: {err}", file=sys.stderr)
         return 2

@@ -162,6 +162,16 @@ def test_wallclock_time_to_target_from_run_folders(tmp_path):
     assert wallclock.main(["--fit", *fit, "--pets", *pets, "--out", str(tmp_path / "out")]) == 0
     assert (tmp_path / "out" / "wallclock.png").exists()
     assert wallclock.main(["--fit", str(tmp_path / "missing"), "--pets", *pets]) == 2
+    # the MPC evaluations inside an iteration are measurement: taken out unless asked for
+    rows = [{"seconds": s, "supervisor_return": (-50.0 if i == 2 else None)} for i, s in enumerate([1, 2, 30, 2, 1])]
+    np.testing.assert_allclose(wallclock.training_seconds(rows), [1, 2, 1.5, 2, 1])
+    slow = run("fit_eval", "learner_return", [-60, -50], [1, 20])
+    with open(os.path.join(slow, "metrics.jsonl")) as f:
+        lines = f.read().replace('"seconds": 20', '"seconds": 20, "supervisor_return": -40.0')
+    with open(os.path.join(slow, "metrics.jsonl"), "w") as f:
+        f.write(lines)
+    assert wallclock.curve(slow, "learner_return")[1].tolist() == [1.0, 2.0]
+    assert wallclock.curve(slow, "learner_return", with_evaluation=True)[1].tolist() == [1.0, 21.0]
 
 
 def test_compare_runs_ignores_only_the_wall_clock(tmp_path):
@@ -194,3 +204,81 @@ def test_compare_runs_ignores_only_the_wall_clock(tmp_path):
     assert compare_runs.differences(str(tmp_path / "a"), str(tmp_path / "c")) == [
         "iteration 2: learner_return: -40.5 vs -40.499999"
     ]
+
+
+def _import_bench(name):
+    sys.path.insert(0, BENCH)
+    try:
+        return __import__(name)
+    finally:
+        sys.path.remove(BENCH)
+
+
+def test_supervisor_settings_parse():
+    sweep = _import_bench("supervisor_settings")
+    s = sweep.parse_setting("500/50x3")
+    assert (s.population, s.elites, s.iterations, s.particles, s.shared_noise, s.perfect) == (
+        500,
+        50,
+        3,
+        None,
+        None,
+        False,
+    )
+    s = sweep.parse_setting("perfect:200/20x2:20:fresh:pets")
+    assert (s.population, s.iterations, s.particles, s.shared_noise, s.pets_variance, s.perfect) == (
+        200,
+        2,
+        20,
+        False,
+        True,
+        True,
+    )
+    from fitjax.algorithms.config import make_config
+
+    base = make_config(env="pusher", algo="pets", preset="cpu").planner
+    cfg = sweep.parse_setting("1000/100x5:20:fresh:pets").planner_config(base)
+    assert (cfg.cem.population, cfg.cem.elites, cfg.cem.iterations, cfg.num_particles) == (1000, 100, 5, 20)
+    assert (cfg.shared_noise, cfg.warm_start_variance, cfg.horizon) == (False, 1.0, base.horizon)
+    assert sweep.parse_setting("perfect:500/50x3").planner_config(base).num_particles == 1
+    kept = sweep.parse_setting("500/50x3").planner_config(base)
+    assert (kept.num_particles, kept.shared_noise, kept.warm_start_variance) == (
+        base.num_particles,
+        base.shared_noise,
+        base.warm_start_variance,
+    )
+    for bad in ("500x3", "500/50", "50/500x3", "500/50x3:hot", "500/50x0"):
+        with pytest.raises(ValueError, match="bad setting"):
+            sweep.parse_setting(bad)
+
+
+@pytest.mark.slow  # two smoke-preset MPC sweeps on Reacher
+def test_supervisor_settings_quick(tmp_path):
+    run_dir = tmp_path / "run"
+    train = [sys.executable, "-m", "fitjax.cli", "--env", "reacher", "--algo", "pets", "--preset", "smoke"]
+    train += ["--iterations", "1", "--seed", "0", "--out", str(run_dir), "--no-plot", "--quiet"]
+    env = dict(os.environ)
+    env.setdefault("FITJAX_CACHE_DIR", os.path.join(ROOT, ".jax_cache"))
+    proc = subprocess.run(train, env=env, capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    script = os.path.join(BENCH, "supervisor_settings.py")
+    out = tmp_path / "planner.json"
+    cmd = [sys.executable, script, "planner", str(run_dir), "--settings", "16/2x1,perfect:16/2x1:shared"]
+    proc = subprocess.run([*cmd, "--episodes", "2", "--out", str(out)], env=env, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    import json
+
+    result = json.loads(out.read_text())
+    assert [r["setting"] for r in result["rows"]] == ["zero action", "16/2x1", "perfect:16/2x1:shared"]
+    for r in result["rows"]:
+        assert len(r["mpc_episode_returns"]) == 2 and all(math.isfinite(x) for x in r["mpc_episode_returns"])
+    assert all(r["s_per_plan"] > 0 for r in result["rows"][1:])
+    assert "| perfect:16/2x1:shared |" in (tmp_path / "planner.md").read_text()
+    out = tmp_path / "starts.json"
+    cmd = [sys.executable, script, "random-starts", "--env", "reacher", "--preset", "smoke", "--counts", "1,2"]
+    proc = subprocess.run([*cmd, "--episodes", "1", "--out", str(out)], env=env, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = json.loads(out.read_text())["rows"]
+    assert [r.get("random_episodes") for r in rows] == [None, 1, 2]
+    bad = subprocess.run([sys.executable, script, "planner", str(tmp_path / "nope")], capture_output=True, text=True)
+    assert bad.returncode == 2 and "not a run folder" in bad.stderr

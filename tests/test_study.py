@@ -118,6 +118,18 @@ def test_finished_cells_are_skipped_and_only_compact_files_copied(tmp_path):
     assert not study.is_finished(out, fit, 4)  # a FIT cell also needs its regret
 
 
+def test_job_slots_are_reused_so_cores_never_double_up():
+    # two jobs on two cores: when the cell in slot 1 finishes, the next one takes slot 1 again
+    assert study.free_slot([], 2) == 0
+    assert study.free_slot([0], 2) == 1
+    assert study.free_slot([1], 2) == 0
+    with pytest.raises(ValueError, match="slots are taken"):
+        study.free_slot([0, 1], 2)
+    assert [study.job_cpus(s, 2, 2) for s in (0, 1)] == [{0}, {1}]
+    assert [study.job_cpus(s, 2, 8) for s in (0, 1)] == [{0, 1, 2, 3}, {4, 5, 6, 7}]
+    assert [study.job_cpus(s, 4, 2) for s in range(4)] == [{0}, {1}, {0}, {1}]
+
+
 def test_bad_study_flags(capsys):
     assert study.main(["table1", "--iterations", "0", "--render-only"]) == 2
     assert "--iterations" in capsys.readouterr().err

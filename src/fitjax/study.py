@@ -493,6 +493,22 @@ def _train_command(argv: list[str]) -> list[str]:
     return [sys.executable, "-m", "fitjax.cli", *argv]
 
 
+def free_slot(taken: list[int], jobs: int) -> int:
+    """The lowest job slot no running cell holds (a finished cell's slot is reused, so two
+    cells never share the cores of one slot while another slot's cores idle)."""
+    for slot in range(jobs):
+        if slot not in taken:
+            return slot
+    raise ValueError(f"all {jobs} job slots are taken")
+
+
+def job_cpus(slot: int, jobs: int, cores: int) -> set[int]:
+    """The cores of one job slot: ``cores // jobs`` consecutive ones (at least one)."""
+    per_job = max(1, cores // jobs)
+    first = (slot * per_job) % max(cores, 1)
+    return set(range(first, min(cores, first + per_job)))
+
+
 def run_cells(cells: list[Cell], args, extra: list[str]) -> int:
     """Run every unfinished cell (``args.jobs`` at a time), collecting and rendering after each."""
     todo = [c for c in cells if not is_finished(args.out, c, args.iterations)]
@@ -500,11 +516,10 @@ def run_cells(cells: list[Cell], args, extra: list[str]) -> int:
         if c not in todo:
             print(f"[study] {c.name}: finished (results in {os.path.join(args.out, c.name)}), skipped")
     durations: list[float] = []
-    running: list[tuple[Cell, subprocess.Popen, float]] = []
+    running: list[tuple[Cell, subprocess.Popen, float, int]] = []
     failures = 0
     cores = os.cpu_count() or 1
     queue = list(todo)
-    slot = 0
 
     def eta(remaining: int) -> str:
         if not durations:
@@ -521,12 +536,8 @@ def run_cells(cells: list[Cell], args, extra: list[str]) -> int:
                 argv.append("--resume")
             if args.jobs > 1:
                 argv.append("--quiet")
-            cpus = None
-            if args.jobs > 1 and hasattr(os, "sched_setaffinity"):
-                per_job = max(1, cores // args.jobs)
-                first = (slot % args.jobs) * per_job
-                cpus = set(range(first, min(cores, first + per_job)))
-            slot += 1
+            slot = free_slot([s for _, _, _, s in running], args.jobs)
+            cpus = job_cpus(slot, args.jobs, cores) if args.jobs > 1 and hasattr(os, "sched_setaffinity") else None
             print(
                 f"[study] {cell.name}: {'resuming' if '--resume' in argv else 'starting'} "
                 f"({len(todo) - len(queue)}/{len(todo)}; {eta(len(queue) + len(running) + 1)})",
@@ -535,10 +546,10 @@ def run_cells(cells: list[Cell], args, extra: list[str]) -> int:
             proc = subprocess.Popen(
                 _train_command(argv), preexec_fn=(lambda c=cpus: os.sched_setaffinity(0, c)) if cpus else None
             )
-            running.append((cell, proc, time.perf_counter()))
+            running.append((cell, proc, time.perf_counter(), slot))
         time.sleep(1.0)
         for item in list(running):
-            cell, proc, started = item
+            cell, proc, started, _ = item
             if proc.poll() is None:
                 continue
             running.remove(item)

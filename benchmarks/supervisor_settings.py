@@ -140,8 +140,11 @@ def _describe(cfg) -> str:
     )
 
 
-def measure_planner(run_dir: str, settings: list[Setting], episodes: int) -> dict:
+def measure_planner(run_dir: str, settings: list[Setting], episodes: int, warm_start_variance=None) -> dict:
     cfg, env, state, iteration = runs.restore_run(run_dir)
+    if warm_start_variance is not None:
+        planner = dataclasses.replace(cfg.planner, warm_start_variance=warm_start_variance)
+        cfg = dataclasses.replace(cfg, planner=planner)
     sup = make_supervisor(env, cfg.ensemble, cfg.planner)
     model = sup.ensemble.dynamics_model(state.ensemble)
     resets = evaluation.reset_keys(state.eval_key, episodes)
@@ -252,6 +255,12 @@ def main(argv=None) -> int:
     p.add_argument("--counts", default="1,3,5,10", help="random-starts: comma-separated random episode counts")
     p.add_argument("--seed", type=int, default=0, help="random-starts: the run seed (goals, keys)")
     p.add_argument("--episodes", type=int, default=3, help="MPC episodes per row")
+    p.add_argument(
+        "--warm-start-variance",
+        type=float,
+        default=None,
+        help="planner: the base planner's variance factor around warm starts (default: the run's)",
+    )
     p.add_argument("--out", default=None, help="JSON file for the result (a .md table is written beside it)")
     args = p.parse_args(argv)
     try:
@@ -259,7 +268,7 @@ def main(argv=None) -> int:
             if args.run is None:
                 raise ValueError("planner needs a run folder")
             settings = [parse_setting(s) for s in args.settings.split(",") if s.strip()]
-            result = measure_planner(args.run, settings, args.episodes)
+            result = measure_planner(args.run, settings, args.episodes, args.warm_start_variance)
         else:
             counts = [int(c) for c in args.counts.split(",")]
             if min(counts) < 1:

@@ -3,6 +3,7 @@
 import dataclasses
 import json
 import os
+import shutil
 
 import numpy as np
 import pytest
@@ -169,3 +170,9 @@ def test_study_runs_resumes_and_skips(tmp_path, capsys):
     assert not os.path.exists(os.path.join(out, "cartpole-pets-s0", "checkpoints"))
     assert study.main(argv) == 0
     assert "cartpole-pets-s0: finished (results in" in capsys.readouterr().out  # skipped
+    # a cell whose run finished while the study was not watching is collected, not rerun
+    shutil.rmtree(os.path.join(out, "cartpole-pets-s0"))
+    assert study.main(argv) == 0
+    text = capsys.readouterr().out
+    assert "cartpole-pets-s0: its run folder had finished" in text and "resuming" not in text
+    assert os.path.exists(os.path.join(out, "cartpole-pets-s0", "summary.json"))

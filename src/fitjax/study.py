@@ -515,6 +515,12 @@ def run_cells(cells: list[Cell], args, extra: list[str]) -> int:
     for c in cells:
         if c not in todo:
             print(f"[study] {c.name}: finished (results in {os.path.join(args.out, c.name)}), skipped")
+    # a run that finished after the study stopped (e.g. killed with its cells still running)
+    for c in [c for c in todo if is_finished(args.runs_dir, c, args.iterations)]:
+        copied = collect(os.path.join(args.runs_dir, c.name), os.path.join(args.out, c.name))
+        render(args.out, args.tasks, args.seeds)
+        print(f"[study] {c.name}: its run folder had finished; copied {', '.join(copied)}; rendered", flush=True)
+        todo.remove(c)
     durations: list[float] = []
     running: list[tuple[Cell, subprocess.Popen, float, int]] = []
     failures = 0

@@ -100,3 +100,18 @@ def test_configured_or_opted_out_processes_are_not_warned():
     )
     assert opted_out.returncode == 0, opted_out.stderr[-2000:]
     assert "FLAGS=<unset>" in opted_out.stdout
+
+
+def test_every_main_that_runs_mjx_configures_the_cpu():
+    # a main that rolls MJX out without the flags runs hundreds of times slower (study's
+    # --render-only once took 20 minutes for its zero-action baselines)
+    import pathlib
+
+    root = pathlib.Path(cpu.__file__).parent
+    plain = {"runs/plotting.py"}  # plots from files, no JAX work
+    for path in sorted(root.rglob("*.py")):
+        text = path.read_text()
+        rel = path.relative_to(root).as_posix()
+        if "\ndef main(" in text and rel not in plain:
+            body = text.split("\ndef main(", 1)[1].split("\ndef ", 1)[0]
+            assert "configure_cpu(" in body, f"{rel}: main() must call fitjax.configure_cpu()"

@@ -58,7 +58,7 @@ def test_render_table_figures_and_summary(tmp_path):
     out = str(tmp_path / "table1")
     os.makedirs(out)
     with open(os.path.join(out, study.BASELINES_FILE), "w") as f:  # no MJX rollouts in this test
-        json.dump({"reacher": -150.0, "pusher": -120.0}, f)
+        json.dump({"reacher": -150.0, "pusher": -120.0, "reacher_final_distance": 0.4, "pusher_final_distance": 0.3}, f)
     for seed, (learner_ret, pets_ret) in enumerate([(-40.0, -50.0), (-44.0, -46.0)]):
         _fake_cell(out, "reacher", "fit", "linear", seed, {"learner": learner_ret, "supervisor": -60.0})
         _fake_cell(out, "reacher", "pets", None, seed, {"pets": pets_ret})
@@ -70,10 +70,11 @@ def test_render_table_figures_and_summary(tmp_path):
     # Reacher linear: learner -42 ± 2 over 2 seeds, PETS -48 ± 2: within 16% holds
     row = next(line for line in table.splitlines() if line.startswith("| reacher | linear"))
     assert "-42.0 ± 2.0 (2)" in row and "-48.0 ± 2.0 (2)" in row and "-60.0 ± 0.0 (2)" in row
-    assert "| holds (holds)" in row and "0.88 (0.79)" in row
+    assert "| holds (holds)" in row and "0.88 (0.79)" in row and "| 0.200 / 0.200 / 0.200 |" in row
     pusher = next(line for line in table.splitlines() if line.startswith("| pusher | linear"))
     assert "does not hold" in pusher  # -90 vs -60 is 50% worse
     assert table.count("## Preset") == 1
+    assert "Doing nothing (zero action) on the same episodes: pusher -120.0 (final distance 0.300 m)" in table
     summary = json.load(open(os.path.join(out, "summary.json")))
     assert len(summary) == 6 and {c["cell"] for c in summary} >= {"reacher-pets-s1"}
     first = next(c for c in summary if c["cell"] == "reacher-fit-linear-s0")
@@ -87,7 +88,7 @@ def test_versions_are_never_mixed_in_one_row(tmp_path):
     out = str(tmp_path / "t")
     os.makedirs(out)
     with open(os.path.join(out, study.BASELINES_FILE), "w") as f:
-        json.dump({"reacher": -150.0, "pusher": -120.0}, f)
+        json.dump({"reacher": -150.0, "pusher": -120.0, "reacher_final_distance": 0.4, "pusher_final_distance": 0.3}, f)
     _fake_cell(out, "reacher", "fit", "linear", 0, {"learner": -40.0, "supervisor": -50.0})
     _fake_cell(out, "reacher", "pets", None, 0, {"pets": -50.0})
     _fake_cell(out, "reacher", "fit", "linear", 1, {"learner": -30.0, "supervisor": -50.0}, algorithm="3")

@@ -42,6 +42,7 @@ import time
 from collections.abc import Iterable
 from typing import Any
 
+import fitjax
 from fitjax import envs
 from fitjax.algorithms import evaluation
 from fitjax.runs import read_metrics
@@ -57,6 +58,7 @@ PAPER_TABLE1 = {  # (learner, supervisor, PETS) final training returns after 100
 WITHIN = 0.16  # the paper's claim: FIT's learner within 16% of PETS
 COMPACT_FILES = ("metrics.jsonl", "config.json", "versions.json", "summary.json", "evaluation.json", "regret.json")
 BASELINES_FILE = "baselines.json"
+DISTANCE_SUFFIX = "_final_distance"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -231,6 +233,7 @@ def table_rows(cells: list[dict]) -> list[dict]:
                     "supervisor_return": _mean_std([_final(c, "supervisor") for c in fit]),
                     "pets_return": _mean_std([_final(c, "pets") for c in pets]),
                     "learner_distance": _mean_std([_final(c, "learner", "final_distance_mean") for c in fit]),
+                    "supervisor_distance": _mean_std([_final(c, "supervisor", "final_distance_mean") for c in fit]),
                     "pets_distance": _mean_std([_final(c, "pets", "final_distance_mean") for c in pets]),
                     "paper": PAPER_TABLE1.get((task, learner)),
                 }
@@ -243,7 +246,7 @@ def within_claim(learner: float, pets: float, within: float = WITHIN) -> bool:
     return learner >= pets - within * abs(pets)
 
 
-def render_table(rows: list[dict]) -> str:
+def render_table(rows: list[dict], baselines: dict | None = None) -> str:
     lines = [
         "# Table 1: final returns after the last iteration",
         "",
@@ -251,9 +254,17 @@ def render_table(rows: list[dict]) -> str:
         "iteration (`fitjax.algorithms.evaluation`: the learner on 5 fixed episodes, the supervisor "
         "and PETS's controller on the first 3 of them). Ratio: learner / PETS (returns are "
         "negative: < 1 means the learner is better). Within 16%: the learner's return is at "
-        "most 16% worse than PETS's (the paper's claim).",
+        "most 16% worse than PETS's (the paper's claim). Final distance: to the goal at the end of "
+        "an episode (Pusher: the object's).",
         "",
     ]
+    zero = [
+        f"{task} {baselines[task]:.1f} (final distance {baselines[task + DISTANCE_SUFFIX]:.3f} m)"
+        for task in sorted(baselines or {})
+        if not task.endswith(DISTANCE_SUFFIX) and task + DISTANCE_SUFFIX in baselines
+    ]
+    if zero:
+        lines += [f"Doing nothing (zero action) on the same episodes: {'; '.join(zero)}.", ""]
     for section in sorted(dict.fromkeys(r["section"] for r in rows)):
         vrows = [r for r in rows if r["section"] == section]
         commits = sorted({c for r in vrows for c in r["commits"]})
@@ -266,7 +277,7 @@ def render_table(rows: list[dict]) -> str:
             "",
             "| task | learner | config | paper: learner / supervisor / PETS | ours: learner | "
             "ours: supervisor | ours: PETS | learner / PETS (paper) | within 16% (paper) | "
-            "final distance m: learner / PETS |",
+            "final distance m: learner / supervisor / PETS |",
             "|---|---|---|---|---:|---:|---:|---:|---|---|",
         ]
         for r in vrows:
@@ -280,7 +291,8 @@ def render_table(rows: list[dict]) -> str:
             if paper:
                 ratio += f" ({paper[0] / paper[2]:.2f})"
                 claim += f" ({'holds' if within_claim(paper[0], paper[2]) else 'does not hold'})"
-            dist = f"{_fmt(r['learner_distance']).split(' ±')[0]} / {_fmt(r['pets_distance']).split(' ±')[0]}"
+            distances = (r["learner_distance"], r["supervisor_distance"], r["pets_distance"])
+            dist = " / ".join(f"{d[0]:.3f}" if d else "—" for d in distances)
             lines.append(
                 f"| {r['task']} | {r['learner'] or '—'} | {r['version']} | {paper_txt} | "
                 f"{_fmt(r['learner_return'], len(r['fit_seeds']))} | "
@@ -445,10 +457,12 @@ def render_figures(cells: list[dict], out_dir: str, baselines: dict) -> list[str
 
 
 def zero_action_baselines(out_dir: str, tasks: Iterable[str], seeds: Iterable[int], episodes: int = 5) -> dict:
-    """Mean zero-action return on each seed's evaluation episodes, cached in baselines.json."""
+    """Mean zero-action return (``task``) and final goal distance (``task + DISTANCE_SUFFIX``;
+    on Pusher the unpushed object's distance) on each seed's evaluation episodes, cached in
+    baselines.json."""
     path = os.path.join(out_dir, BASELINES_FILE)
     cached = _read_json(path) if os.path.exists(path) else {}
-    missing = [t for t in tasks if t not in cached]
+    missing = [t for t in tasks if t not in cached or t + DISTANCE_SUFFIX not in cached]
     if missing:
         import jax
         import jax.numpy as jnp
@@ -456,12 +470,17 @@ def zero_action_baselines(out_dir: str, tasks: Iterable[str], seeds: Iterable[in
         for task in missing:
             env = envs.make(task)
             zero = lambda p, obs, k, a=env.action_size: jnp.zeros((a,), jnp.float32)
-            returns = []
+            returns, distances = [], []
+            episodes_of = jax.jit(
+                lambda r, env=env, zero=zero: evaluation.policy_episodes(env, zero, None, r, jax.random.PRNGKey(0))
+            )
             for seed in seeds:
                 resets = evaluation.reset_keys(evaluation.evaluation_key(jax.random.PRNGKey(seed)), episodes)
-                traj = jax.jit(lambda r: evaluation.policy_episodes(env, zero, None, r, jax.random.PRNGKey(0)))(resets)
+                traj = episodes_of(resets)
                 returns.append(float(traj.returns.mean()))
+                distances.append(float(env.goal_distance(traj.next_obs[:, -1]).mean()))
             cached[task] = sum(returns) / len(returns)
+            cached[task + DISTANCE_SUFFIX] = sum(distances) / len(distances)
         os.makedirs(out_dir, exist_ok=True)
         with open(path, "w") as f:
             json.dump(cached, f, indent=2, sort_keys=True)
@@ -479,11 +498,11 @@ def render(out_dir: str, tasks: Iterable[str], seeds: Iterable[int]) -> dict:
                 cells.append(cell)
     rows = table_rows(cells)
     os.makedirs(out_dir, exist_ok=True)
+    baselines = zero_action_baselines(out_dir, [t for t in tasks if t in ("reacher", "pusher")] or list(tasks), seeds)
     with open(os.path.join(out_dir, "table1.md"), "w") as f:
-        f.write(render_table(rows))
+        f.write(render_table(rows, baselines))
     with open(os.path.join(out_dir, "summary.json"), "w") as f:
         json.dump(study_summary(cells), f, indent=2)
-    baselines = zero_action_baselines(out_dir, [t for t in tasks if t in ("reacher", "pusher")] or list(tasks), seeds)
     render_figures(cells, out_dir, baselines)
     return {"cells": len(cells), "finished": sum(bool(c["summary"].get("finished")) for c in cells), "rows": rows}
 
@@ -626,6 +645,7 @@ def main(argv=None) -> int:
         print("study: error: --iterations and --jobs must be >= 1, --regret-states >= 0", file=sys.stderr)
         return 2
     args.regret_states = args.regret_states or None
+    fitjax.configure_cpu()  # the zero-action baselines roll MJX out in this process
     if not args.render_only:
         code = run_cells(make_cells(args.tasks, args.learners, args.seeds), args, extra)
     else:

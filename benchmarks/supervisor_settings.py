@@ -112,6 +112,20 @@ def parse_setting(text: str) -> Setting:
     return Setting(text.strip(), population, elites, iterations, particles, shared, pets, perfect)
 
 
+OUT_FILE: str | None = None  # set by main: every finished row is written at once
+
+
+def save(result: dict) -> None:
+    """Write ``result`` (JSON and the markdown table beside it) to ``OUT_FILE`` if set."""
+    if OUT_FILE is None:
+        return
+    result = {**result, "load_average": list(os.getloadavg()), "machine": C.machine_info()}
+    with open(OUT_FILE, "w") as f:
+        json.dump(result, f, indent=2)
+    with open(os.path.splitext(OUT_FILE)[0] + ".md", "w") as f:
+        f.write(markdown(result))
+
+
 def _row(env, traj, seconds: float, steps: int) -> dict:
     m = {k: np.asarray(v).tolist() for k, v in evaluation.summary(env, traj, "mpc").items()}
     return {**m, "seconds": seconds, "s_per_plan": seconds / steps}
@@ -160,16 +174,25 @@ def measure_planner(run_dir: str, settings: list[Setting], episodes: int, warm_s
         "base_planner": _describe(cfg.planner),
         "rows": [zero_action_row(env, resets)],
     }
-    true_model = None
+    true_model = check_perfect_model(env) if any(s.perfect for s in settings) else None
     for s in settings:
         pcfg = s.planner_config(cfg.planner)
-        if s.perfect:
-            true_model = true_model or perfect_model(env)
         row = _mpc(make_planner(env, pcfg), true_model if s.perfect else model, resets, plan_key, env)
         row = {"setting": s.name, "planner": _describe(pcfg), "perfect_model": s.perfect, **row}
         print(_line(row), flush=True)
         out["rows"].append(row)
+        save(out)
     return out
+
+
+def check_perfect_model(env):
+    """The true-physics model, or a ValueError before any measurement if the task's
+    observations cannot rebuild its MuJoCo state (Pusher: no object velocities)."""
+    try:
+        env.qpos_qvel_from_obs(jnp.zeros((env.observation_size,), jnp.float32))
+    except NotImplementedError as err:
+        raise ValueError(f"no 'perfect' settings on {type(env).__name__}: {err}") from None
+    return perfect_model(env)
 
 
 def measure_random_starts(task: str, preset: str, counts: list[int], seed: int, episodes: int) -> dict:
@@ -211,6 +234,7 @@ def measure_random_starts(task: str, preset: str, counts: list[int], seed: int, 
         }
         print(_line(row), flush=True)
         out["rows"].append(row)
+        save(out)
     return out
 
 
@@ -263,6 +287,8 @@ def main(argv=None) -> int:
     )
     p.add_argument("--out", default=None, help="JSON file for the result (a .md table is written beside it)")
     args = p.parse_args(argv)
+    global OUT_FILE
+    OUT_FILE = args.out
     try:
         if args.what == "planner":
             if args.run is None:
@@ -277,14 +303,8 @@ def main(argv=None) -> int:
     except (ValueError, FileNotFoundError, CheckpointError) as err:
         print(f"supervisor_settings: error: {err}", file=sys.stderr)
         return 2
-    result["load_average"] = list(os.getloadavg())
-    result["machine"] = C.machine_info()
-    print(markdown(result))
-    if args.out:
-        with open(args.out, "w") as f:
-            json.dump(result, f, indent=2)
-        with open(os.path.splitext(args.out)[0] + ".md", "w") as f:
-            f.write(markdown(result))
+    save(result)
+    print(markdown({**result, "load_average": list(os.getloadavg())}))
     return 0
 
 

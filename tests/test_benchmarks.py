@@ -250,6 +250,10 @@ def test_supervisor_settings_parse():
     for bad in ("500x3", "500/50", "50/500x3", "500/50x3:hot", "500/50x0"):
         with pytest.raises(ValueError, match="bad setting"):
             sweep.parse_setting(bad)
+    from fitjax import envs
+
+    with pytest.raises(ValueError, match="no 'perfect' settings on Pusher"):
+        sweep.check_perfect_model(envs.make("pusher"))  # refused before anything is measured
 
 
 @pytest.mark.slow  # two smoke-preset MPC sweeps on Reacher

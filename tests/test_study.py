@@ -74,6 +74,7 @@ def test_render_table_figures_and_summary(tmp_path):
     pusher = next(line for line in table.splitlines() if line.startswith("| pusher | linear"))
     assert "does not hold" in pusher  # -90 vs -60 is 50% worse
     assert table.count("## Preset") == 1
+    assert "| — | — (1.30) | — (does not hold) |" not in pusher  # seed 0 has both cells
     assert "Doing nothing (zero action) on the same episodes: pusher -120.0 (final distance 0.300 m)" in table
     summary = json.load(open(os.path.join(out, "summary.json")))
     assert len(summary) == 6 and {c["cell"] for c in summary} >= {"reacher-pets-s1"}
@@ -98,6 +99,20 @@ def test_versions_are_never_mixed_in_one_row(tmp_path):
     rows = [line for line in table.splitlines() if line.startswith("| reacher | linear")]
     assert len(rows) == 2 and any("-30.0 ± 0.0 (1)" in r for r in rows)
     assert rows[0].split("|")[3] != rows[1].split("|")[3]  # different config ids
+
+
+def test_ratio_and_claim_compare_matched_seeds_only(tmp_path):
+    out = str(tmp_path / "t")
+    os.makedirs(out)
+    with open(os.path.join(out, study.BASELINES_FILE), "w") as f:
+        json.dump({"reacher": -150.0, "reacher_final_distance": 0.4}, f)
+    _fake_cell(out, "reacher", "fit", "linear", 0, {"learner": -40.0, "supervisor": -50.0})
+    _fake_cell(out, "reacher", "fit", "linear", 1, {"learner": -20.0, "supervisor": -50.0})
+    _fake_cell(out, "reacher", "pets", None, 0, {"pets": -50.0})
+    study.render(out, ["reacher"], [0, 1])
+    row = next(line for line in open(os.path.join(out, "table1.md")) if line.startswith("| reacher | linear"))
+    # the learner column averages both seeds; the ratio only seed 0, the one PETS has (same goals)
+    assert "-30.0 ± 10.0 (2)" in row and "| 0.80 [seed 0] (0.79) | holds [seed 0] (holds) |" in row
 
 
 def test_finished_cells_are_skipped_and_only_compact_files_copied(tmp_path):

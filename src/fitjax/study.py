@@ -237,6 +237,11 @@ def table_rows(cells: list[dict]) -> list[dict]:
                     "pets_distance": _mean_std([_final(c, "pets", "final_distance_mean") for c in pets]),
                     "paper": PAPER_TABLE1.get((task, learner)),
                 }
+                # like with like: the ratio and the claim compare seeds both have (same goals)
+                matched = sorted(set(row["fit_seeds"]) & set(row["pets_seeds"]))
+                row["matched_seeds"] = matched
+                row["learner_matched"] = _mean_std([_final(c, "learner") for c in fit if c["seed"] in matched])
+                row["pets_matched"] = _mean_std([_final(c, "pets") for c in pets if c["seed"] in matched])
                 rows.append(row)
     return rows
 
@@ -253,7 +258,8 @@ def render_table(rows: list[dict], baselines: dict | None = None) -> str:
         "Mean ± std over seeds (seeds finished in brackets) of the evaluation after the last "
         "iteration (`fitjax.algorithms.evaluation`: the learner on 5 fixed episodes, the supervisor "
         "and PETS's controller on the first 3 of them). Ratio: learner / PETS (returns are "
-        "negative: < 1 means the learner is better). Within 16%: the learner's return is at "
+        "negative: < 1 means the learner is better), over the seeds that have both a FIT and a PETS cell "
+        "(named in brackets when not all of them: same seed, same goals). Within 16%: the learner's return is at "
         "most 16% worse than PETS's (the paper's claim). Final distance: to the goal at the end of "
         "an episode (Pusher: the object's).",
         "",
@@ -284,10 +290,12 @@ def render_table(rows: list[dict], baselines: dict | None = None) -> str:
             paper = r["paper"]
             paper_txt = " / ".join(f"{v:.2f}" for v in paper) if paper else "—"
             ratio = claim = "—"
-            if r["learner_return"] and r["pets_return"]:
-                lr, pr = r["learner_return"][0], r["pets_return"][0]
-                ratio = f"{lr / pr:.2f}"
-                claim = "holds" if within_claim(lr, pr) else "does not hold"
+            if r["learner_matched"] and r["pets_matched"]:
+                lr, pr = r["learner_matched"][0], r["pets_matched"][0]
+                partial = r["matched_seeds"] != r["fit_seeds"] or r["matched_seeds"] != r["pets_seeds"]
+                seeds = f" [seed{'s' * (len(r['matched_seeds']) > 1)} {','.join(map(str, r['matched_seeds']))}]"
+                ratio = f"{lr / pr:.2f}" + (seeds if partial else "")
+                claim = ("holds" if within_claim(lr, pr) else "does not hold") + (seeds if partial else "")
             if paper:
                 ratio += f" ({paper[0] / paper[2]:.2f})"
                 claim += f" ({'holds' if within_claim(paper[0], paper[2]) else 'does not hold'})"

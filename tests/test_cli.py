@@ -119,6 +119,24 @@ def test_resume_without_run_or_checkpoint(tmp_path, capsys):
     assert "holds no run" in capsys.readouterr().err
 
 
+def test_a_resume_is_recorded_and_never_mixes_algorithm_versions(tmp_path):
+    run = str(tmp_path)
+    started = {**runs.versions(), "jax": "0.0.1"}
+    with open(os.path.join(run, "versions.json"), "w") as f:
+        json.dump(started, f)
+    entry = runs.record_resume(run, 30)
+    assert entry["at_iteration"] == 30 and entry["jax"] == runs.versions()["jax"]  # what changed
+    entry = runs.record_resume(run, 60)
+    with open(os.path.join(run, "versions.json")) as f:
+        saved = json.load(f)
+    assert saved["jax"] == "0.0.1"  # the top level stays what the run started with
+    assert [r["at_iteration"] for r in saved["resumed"]] == [30, 60]
+    with open(os.path.join(run, "versions.json"), "w") as f:
+        json.dump({**started, "fitjax-algorithm": "1"}, f)
+    with pytest.raises(ValueError, match="algorithm version 1"):
+        runs.record_resume(run, 90)
+
+
 def test_train_resume_equivalence_and_outputs(tmp_path, capsys):
     full, part = str(tmp_path / "full"), str(tmp_path / "part")
     args = SMALL + ["--iterations", "4", "--checkpoint-every", "2", "--seed", "3"]
@@ -129,6 +147,8 @@ def test_train_resume_equivalence_and_outputs(tmp_path, capsys):
     assert cli.main(args + ["--out", part]) == 2
     assert "already holds a run" in capsys.readouterr().err
     assert cli.main(args + ["--out", part, "--resume"]) == 0
+    with open(os.path.join(part, "versions.json")) as f:
+        assert [r["at_iteration"] for r in json.load(f)["resumed"]] == [2]
     a, b = runs.read_metrics(full), runs.read_metrics(part)
     assert [r["iteration"] for r in b] == [1, 2, 3, 4]
     for ra, rb in zip(a, b):

@@ -384,6 +384,10 @@ def start_state(plan: RunPlan):
             plan.previous_iterations,
             like=jax.eval_shape(init_jit, jax.random.PRNGKey(plan.seed)),
         )
+        try:  # before anything in the folder changes
+            runs.record_resume(plan.out, start)
+        except ValueError as err:
+            raise TrainError(str(err)) from None
         if plan.extending:
             plan.write_config()
             print(f"extended the run from {plan.previous_iterations[-1]} to {cfg.iterations} iterations")

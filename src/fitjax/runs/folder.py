@@ -72,6 +72,33 @@ def versions() -> dict[str, str]:
     return out
 
 
+def record_resume(run_dir: str, iteration: int) -> dict:
+    """Note in ``versions.json`` that the run continues from ``iteration`` with this code
+    (``resumed``: one entry per resume with the commit, tree state and any package version
+    that changed). Raises ``ValueError`` when this code's algorithm version differs from the
+    run's: its iterations would not be comparable."""
+    path = os.path.join(run_dir, VERSIONS_FILE)
+    try:
+        with open(path) as f:
+            saved = json.load(f)
+    except (OSError, ValueError):
+        saved = {}
+    now = versions()
+    started = saved.get("fitjax-algorithm")
+    if started is not None and started != now["fitjax-algorithm"]:
+        raise ValueError(
+            f"{run_dir!r} was started with fitjax algorithm version {started}; this code is version "
+            f"{now['fitjax-algorithm']}: resuming would mix the two in one run (start a new run instead)"
+        )
+    entry = {"at_iteration": int(iteration), "fitjax-commit": now["fitjax-commit"], "fitjax-tree": now["fitjax-tree"]}
+    entry.update({k: v for k, v in now.items() if k in saved and saved[k] != v and not k.startswith("fitjax-")})
+    saved = {**now, **saved} if saved else now
+    saved["resumed"] = [*saved.get("resumed", []), entry]
+    with open(path, "w") as f:
+        json.dump(saved, f, indent=2)
+    return entry
+
+
 def to_python(metrics: dict[str, Any]) -> dict[str, Any]:
     """Device arrays -> JSON-friendly Python scalars/lists (NaN becomes None)."""
     out = {}

@@ -30,6 +30,14 @@ def _run(script, out_dir, *extra, timeout=600):
     return proc
 
 
+def _import_bench(name):
+    sys.path.insert(0, BENCH)
+    try:
+        return __import__(name)
+    finally:
+        sys.path.remove(BENCH)
+
+
 def _rows(path):
     with open(path, newline="") as f:
         return list(csv.DictReader(f))
@@ -127,11 +135,7 @@ def test_planner_quick(tmp_path):
 
 
 def test_wallclock_time_to_target_from_run_folders(tmp_path):
-    sys.path.insert(0, BENCH)
-    try:
-        import wallclock
-    finally:
-        sys.path.remove(BENCH)
+    wallclock = _import_bench("wallclock")
     from fitjax import runs
 
     def run(name, key, returns, seconds, every=1):
@@ -175,11 +179,7 @@ def test_wallclock_time_to_target_from_run_folders(tmp_path):
 
 
 def test_compare_runs_ignores_only_the_wall_clock(tmp_path):
-    sys.path.insert(0, BENCH)
-    try:
-        import compare_runs
-    finally:
-        sys.path.remove(BENCH)
+    compare_runs = _import_bench("compare_runs")
     from fitjax import runs
 
     rows = [
@@ -206,33 +206,11 @@ def test_compare_runs_ignores_only_the_wall_clock(tmp_path):
     ]
 
 
-def _import_bench(name):
-    sys.path.insert(0, BENCH)
-    try:
-        return __import__(name)
-    finally:
-        sys.path.remove(BENCH)
-
-
 def test_supervisor_settings_parse():
     sweep = _import_bench("supervisor_settings")
-    s = sweep.parse_setting("500/50x3")
-    assert (s.population, s.elites, s.iterations, s.particles, s.shared_noise, s.perfect) == (
-        500,
-        50,
-        3,
-        None,
-        None,
-        False,
-    )
-    s = sweep.parse_setting("perfect:200/20x2:20:fresh:pets")
-    assert (s.population, s.iterations, s.particles, s.shared_noise, s.pets_variance, s.perfect) == (
-        200,
-        2,
-        20,
-        False,
-        True,
-        True,
+    assert sweep.parse_setting("500/50x3") == sweep.Setting("500/50x3", 500, 50, 3)
+    assert sweep.parse_setting("perfect:200/20x2:20:fresh:pets") == sweep.Setting(
+        "perfect:200/20x2:20:fresh:pets", 200, 20, 2, particles=20, shared_noise=False, pets_variance=True, perfect=True
     )
     from fitjax.algorithms.config import make_config
 

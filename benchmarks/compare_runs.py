@@ -1,5 +1,5 @@
 """Are two runs bit-identical? Compares their ``metrics.jsonl`` line by line, every metric but
-the wall-clock (``seconds``), exactly (floats as written).
+those about the machine (``seconds``, ``load_average``, ``cores``), exactly (floats as written).
 
     python benchmarks/compare_runs.py RUN_A RUN_B [--out FILE.md]
 
@@ -13,9 +13,9 @@ import argparse
 import os
 import sys
 
-from fitjax.runs import read_metrics
+from fitjax.runs import MACHINE_KEYS, read_metrics
 
-IGNORED = ("seconds",)
+IGNORED = MACHINE_KEYS
 
 
 def differences(a: str, b: str) -> list[str]:

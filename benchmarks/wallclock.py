@@ -18,7 +18,9 @@ The target is the higher of PETS's final return and FIT's final return (means ov
 "time to target" is the first evaluation at or above it (seconds), and the ratio FIT / PETS is
 the issue's measure (PETS that never reaches the target: no ratio, FIT wins outright); the
 same for "within 5% / 16% of the target" (the paper's claim is "within 16% of PETS").
-Writes ``wallclock.png`` and ``wallclock.json`` into ``--out``.
+Also each run's median training iteration (the ratio PETS / FIT is the issue's "a FIT
+iteration >= 3x cheaper") and, where the run recorded them, the load average beside it and
+its cores. Writes ``wallclock.png`` and ``wallclock.json`` into ``--out``.
 """
 
 from __future__ import annotations
@@ -88,6 +90,22 @@ def time_to(c: dict, target: float) -> float | None:
     return float(np.asarray(c["seconds"])[hit[0]]) if hit.size else None
 
 
+def machine(run_dir: str) -> dict:
+    """A run's median training iteration (MPC evaluations out) and, where recorded (since
+    ``fitjax.runs.machine_load``), the load average beside it and the cores it had."""
+    rows = read_metrics(run_dir)
+    evaluating = [any(r.get(k) is not None for k in EVALUATION_KEYS) for r in rows]
+    plain = [float(r["seconds"]) for r, e in zip(rows, evaluating) if not e and r.get("seconds")]
+    loads = [r["load_average"] for r in rows if r.get("load_average") is not None]
+    cores = sorted({r["cores"] for r in rows if r.get("cores") is not None})
+    return {
+        "median_iteration_seconds": float(np.median(plain)) if plain else None,
+        "load_average_median": float(np.median(loads)) if loads else None,
+        "load_average_max": float(np.max(loads)) if loads else None,
+        "cores": cores or None,
+    }
+
+
 def compare(fit_runs: list[str], pets_runs: list[str], with_evaluation: bool = False) -> dict:
     fit = mean_curve(fit_runs, "learner_return", with_evaluation)
     pets = mean_curve(pets_runs, "pets_return", with_evaluation)
@@ -103,6 +121,13 @@ def compare(fit_runs: list[str], pets_runs: list[str], with_evaluation: bool = F
             "pets_seconds": b,
             "fit_over_pets": (a / b) if a and b else None,
         }
+    machines = {r: machine(r) for r in (*fit_runs, *pets_runs)}
+    per_iteration = {
+        name: [machines[r]["median_iteration_seconds"] for r in group if machines[r]["median_iteration_seconds"]]
+        for name, group in (("fit", fit_runs), ("pets", pets_runs))
+    }
+    fit_it = float(np.mean(per_iteration["fit"])) if per_iteration["fit"] else None
+    pets_it = float(np.mean(per_iteration["pets"])) if per_iteration["pets"] else None
     return {
         "fit": {k: np.asarray(v).tolist() for k, v in fit.items()},
         "pets": {k: np.asarray(v).tolist() for k, v in pets.items()},
@@ -116,6 +141,10 @@ def compare(fit_runs: list[str], pets_runs: list[str], with_evaluation: bool = F
         "fit_total_seconds": float(fit["seconds"][-1]),
         "pets_total_seconds": float(pets["seconds"][-1]),
         "within": near,
+        "fit_iteration_seconds": fit_it,
+        "pets_iteration_seconds": pets_it,
+        "pets_over_fit_iteration": (pets_it / fit_it) if fit_it and pets_it else None,
+        "machine": {os.path.relpath(r): m for r, m in machines.items()},
     }
 
 
@@ -165,6 +194,11 @@ def main(argv=None) -> int:
         json.dump(result, f, indent=2)
     plot(result, os.path.join(args.out, "wallclock.png"), args.title)
     ratio = result["fit_over_pets_time_to_target"]
+    if result["pets_over_fit_iteration"] is not None:
+        print(
+            f"median training iteration: FIT {result['fit_iteration_seconds']:.1f} s, PETS "
+            f"{result['pets_iteration_seconds']:.1f} s (PETS / FIT = {result['pets_over_fit_iteration']:.2f})"
+        )
     print(
         f"target {result['target_return']:.1f}: FIT {result['fit_seconds_to_target']} s, PETS "
         f"{result['pets_seconds_to_target']} s" + (f", FIT / PETS = {ratio:.2f}" if ratio is not None else "")

@@ -163,6 +163,17 @@ def test_wallclock_time_to_target_from_run_folders(tmp_path):
     assert result["fit_seconds_to_target"] == 3.0
     assert result["pets_seconds_to_target"] is None  # PETS never reaches it
     assert result["fit_over_pets_time_to_target"] is None
+    assert result["pets_over_fit_iteration"] == 5.0  # median training iteration 5 s vs 1 s
+    assert result["machine"][os.path.relpath(pets[0])]["load_average_median"] is None  # not recorded
+    loaded = tmp_path / "loaded"
+    loaded.mkdir()
+    runs.append_metrics(str(loaded), [{"seconds": 1.0, "load_average": x, "cores": 1} for x in (1.0, 3.0, 2.0)])
+    assert wallclock.machine(str(loaded)) == {
+        "median_iteration_seconds": 1.0,
+        "load_average_median": 2.0,
+        "load_average_max": 3.0,
+        "cores": [1],
+    }
     assert wallclock.main(["--fit", *fit, "--pets", *pets, "--out", str(tmp_path / "out")]) == 0
     assert (tmp_path / "out" / "wallclock.png").exists()
     assert wallclock.main(["--fit", str(tmp_path / "missing"), "--pets", *pets]) == 2
@@ -264,3 +275,42 @@ def test_supervisor_settings_quick(tmp_path):
     assert [r.get("random_episodes") for r in rows] == [None, 1, 2]
     bad = subprocess.run([sys.executable, script, "planner", str(tmp_path / "nope")], capture_output=True, text=True)
     assert bad.returncode == 2 and "not a run folder" in bad.stderr
+
+
+def test_onednn_bf16_times_the_project_network_and_needs_torch(capsys):
+    bench = _import_bench("onednn_bf16")
+    import jax
+
+    from fitjax.supervisor.network import EnsembleConfig, EnsembleNetwork
+
+    network = EnsembleNetwork.build(EnsembleConfig(hidden_sizes=(8, 8), weight_decays=(0.0,) * 3), 4, 2)
+    state = network.init(jax.random.PRNGKey(0))
+    x = jax.random.normal(jax.random.PRNGKey(1), (network.num_members, 3, network.input_size))
+    mean, raw = network.forward(state.params, x, bounded=False)
+    np.testing.assert_allclose(
+        bench.layer_stack(network, state.params["layers"], x), np.concatenate([mean, raw], -1), rtol=1e-6
+    )
+    try:
+        import torch
+    except ImportError:  # CI: no PyTorch, a clear refusal
+        assert bench.main(["--presets", "cpu"]) == 2
+        assert "PyTorch is not installed" in capsys.readouterr().err
+        return
+    fn = bench.torch_layer_stack(torch, torch.float32)
+    flat = [np.asarray(a) for layer in state.params["layers"] for a in (layer["w"], layer["b"])]
+    np.testing.assert_allclose(fn(np.asarray(x), *flat), np.concatenate([mean, raw], -1), rtol=1e-4, atol=1e-5)
+
+
+def test_label_reuse_matches_each_state_to_its_nearest_earlier_state(tmp_path, capsys):
+    bench = _import_bench("label_reuse")
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(12, 3))
+    iteration = np.repeat([1, 2, 3], 4)
+    rows, partners, d2 = bench.nearest_earlier(obs, iteration, chunk=3)
+    assert rows.tolist() == list(range(4, 12))
+    for r, p, d in zip(rows, partners, d2):
+        earlier = np.nonzero(iteration < iteration[r])[0]
+        dists = ((obs[earlier] - obs[r]) ** 2).sum(-1)
+        assert p == earlier[dists.argmin()] and np.isclose(d, dists.min())
+    assert bench.main([str(tmp_path / "missing")]) == 2
+    assert "label_reuse: error" in capsys.readouterr().err

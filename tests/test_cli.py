@@ -151,6 +151,8 @@ def test_train_resume_equivalence_and_outputs(tmp_path, capsys):
         assert [r["at_iteration"] for r in json.load(f)["resumed"]] == [2]
     a, b = runs.read_metrics(full), runs.read_metrics(part)
     assert [r["iteration"] for r in b] == [1, 2, 3, 4]
+    # every iteration records what the machine was doing beside its wall-clock
+    assert all(r["load_average"] >= 0 and r["cores"] >= 1 for r in a)
     for ra, rb in zip(a, b):
         for key in ("learner_return", "supervisor_return", "model/train_loss"):
             if ra.get(key) is None:
@@ -362,7 +364,7 @@ def test_resume_and_evaluation_fall_back_past_a_corrupt_newest_checkpoint(tmp_pa
     assert [r["iteration"] for r in after] == [1, 2, 3, 4]
     for old, new in zip(before, after[:3]):
         for key, value in old.items():
-            if key != "seconds" and isinstance(value, float):
+            if key not in runs.MACHINE_KEYS and isinstance(value, float):
                 np.testing.assert_allclose(new[key], value, rtol=1e-5, atol=1e-5, err_msg=key)
 
 
@@ -401,7 +403,7 @@ def _assert_same_metrics(rows_a, rows_b):
         assert set(ra) == set(rb)
         for key, value in ra.items():
             where = f"iteration {ra['iteration']}: {key}"
-            if key == "seconds":
+            if key in runs.MACHINE_KEYS:
                 continue
             if value is None or rb[key] is None:
                 assert value is None and rb[key] is None, where

@@ -425,6 +425,7 @@ def run_iterations(plan: RunPlan, compiled, state, start: int, stop: int, logger
             new_state, metrics = compiled(state)
             metrics = runs.to_python(jax.device_get(metrics))
             metrics["seconds"] = time.perf_counter() - t
+            metrics.update(runs.machine_load())
             if metrics.get("nonfinite"):
                 runs.append_metrics(plan.out, [metrics])
                 logger.log_metrics(i + 1, metrics)

@@ -19,6 +19,7 @@ VERSIONS_FILE = "versions.json"
 SUMMARY_FILE = "summary.json"
 EVALUATED = ("learner", "supervisor", "pets")  # the policies of fitjax.algorithms.evaluation's protocol
 CHECKPOINT_DIR = "checkpoints"
+MACHINE_KEYS = ("seconds", "load_average", "cores")  # metrics about the machine, not the computation
 
 
 def git_state(directory: str | None = None) -> dict[str, str]:
@@ -97,6 +98,14 @@ def record_resume(run_dir: str, iteration: int) -> dict:
     with open(path, "w") as f:
         json.dump(saved, f, indent=2)
     return entry
+
+
+def machine_load() -> dict[str, Any]:
+    """What the machine was doing while an iteration ran: the 1-minute load average and the
+    cores this process may use (a wall-clock is only comparable with this beside it)."""
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return {"load_average": None if load is None else round(load, 2), "cores": cores}
 
 
 def to_python(metrics: dict[str, Any]) -> dict[str, Any]:

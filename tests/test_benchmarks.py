@@ -2,6 +2,7 @@
 expected columns and finite positive numbers. No timing assertions."""
 
 import csv
+import json
 import math
 import os
 import subprocess
@@ -314,3 +315,25 @@ def test_label_reuse_matches_each_state_to_its_nearest_earlier_state(tmp_path, c
         assert p == earlier[dists.argmin()] and np.isclose(d, dists.min())
     assert bench.main([str(tmp_path / "missing")]) == 2
     assert "label_reuse: error" in capsys.readouterr().err
+
+
+def test_model_fit_refits_an_earlier_checkpoint_with_fewer_steps(tmp_path, capsys):
+    bench = _import_bench("model_fit")
+    from fitjax import cli
+
+    run = str(tmp_path / "run")
+    argv = ["--env", "cartpole", "--preset", "smoke", "--env-horizon", "12", "--quiet", "--no-plot"]
+    assert cli.main(argv + ["--iterations", "4", "--checkpoint-every", "2", "--out", run]) == 0
+    out = str(tmp_path / "fit.json")
+    assert bench.main([run, "--settings", "2/0,1/0", "--episodes", "1", "--out", out]) == 0
+    with open(out) as f:
+        result = json.load(f)
+    assert result["from_iteration"] == 2 and result["newest_iteration"] == 4 and result["held_out_rows"] == 12
+    full, one = result["rows"]
+    assert full["steps"] == 2 * one["steps"] > 0  # whole epochs: 2 vs 1
+    for row in result["rows"]:
+        assert math.isfinite(row["held_out_mse"]) and math.isfinite(row["mpc_return"]) and row["fit_seconds"] > 0
+    assert bench.main([run, "--from-step", "3"]) == 2
+    assert "no checkpoint at iteration 3" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="EPOCHS/MIN_STEPS"):
+        bench.parse_setting("5x2000")

@@ -83,6 +83,9 @@ def test_render_table_figures_and_summary(tmp_path):
     assert first["regret_final"] == pytest.approx(2.0)
     for name in ("figure1.png", "figure2.png"):
         assert os.path.getsize(os.path.join(out, name)) > 10_000
+    # the figures draw every task (each has its own configuration, so its own version key)
+    cells = [study.load_cell(os.path.join(out, c["cell"])) for c in summary]
+    assert {c["config"]["env"] for c in study.figure_cells(cells)} == {"reacher", "pusher"}
 
 
 def test_versions_are_never_mixed_in_one_row(tmp_path):
@@ -99,6 +102,10 @@ def test_versions_are_never_mixed_in_one_row(tmp_path):
     rows = [line for line in table.splitlines() if line.startswith("| reacher | linear")]
     assert len(rows) == 2 and any("-30.0 ± 0.0 (1)" in r for r in rows)
     assert rows[0].split("|")[3] != rows[1].split("|")[3]  # different config ids
+    # the figures draw one version per task: the one with the most cells
+    cells = [study.load_cell(os.path.join(out, name)) for name in sorted(os.listdir(out))]
+    drawn = study.figure_cells([c for c in cells if c is not None])
+    assert sorted(c["name"] for c in drawn) == ["reacher-fit-linear-s0", "reacher-pets-s0"]
 
 
 def test_ratio_and_claim_compare_matched_seeds_only(tmp_path):

@@ -425,11 +425,27 @@ def _draw_regret(ax, cells: list[dict], task: str) -> None:
         n,
         vals.mean(0),
         label=f"mean of {len(same)} seed{'s' * (len(same) != 1)} "
-        f"(growth exponents {', '.join(f'{e:.2f}' for e in exps)})",
+        f"(growth exponent{'s' * (len(exps) != 1)} {', '.join(f'{e:.2f}' for e in exps)})",
     )
     ax.fill_between(n, vals.min(0), vals.max(0), alpha=0.2)
     ax.plot(n, vals.mean(0)[-1] * n / n[-1], ":", color="gray", label="linear reference")
     ax.legend(fontsize=7)
+
+
+def figure_cells(cells: list[dict]) -> list[dict]:
+    """The finished cells the figures draw: per task, those of the version (configuration and
+    algorithm version) with the most cells there; the table shows every version. Each task has
+    its own configuration, so the choice is made per task."""
+    finished = [c for c in cells if c["summary"].get("finished")]
+    out = []
+    for task in dict.fromkeys(c["config"]["env"] for c in finished):
+        here = [c for c in finished if c["config"]["env"] == task]
+        counts = {}
+        for c in here:
+            counts[c["version"]] = counts.get(c["version"], 0) + 1
+        main_version = max(counts, key=counts.get)  # ties: the first seen
+        out += [c for c in here if c["version"] == main_version]
+    return out
 
 
 def render_figures(cells: list[dict], out_dir: str, baselines: dict) -> list[str]:
@@ -438,11 +454,7 @@ def render_figures(cells: list[dict], out_dir: str, baselines: dict) -> list[str
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    finished = [c for c in cells if c["summary"].get("finished")]
-    versions = {c["version"] for c in finished}
-    if len(versions) > 1:  # figures show the version with most cells (the table shows all)
-        main_version = max(versions, key=lambda v: sum(c["version"] == v for c in finished))
-        finished = [c for c in finished if c["version"] == main_version]
+    finished = figure_cells(cells)
 
     def save(fig, title, name):
         fig.suptitle(title)

@@ -32,6 +32,7 @@ def _run(argv, capsys=None):
         (["--set", "planner.cem.populaton=3"], "CEMConfig has no setting 'populaton'"),
         (["--set", "planner.cem.population=3.5"], "planner.cem.population takes an integer"),
         (["--set", "ensemble=3"], "ensemble is a group of settings"),
+        (["--set", "ensemble=null"], "ensemble is a group of settings; set one of its fields (num_members"),
         (["--set", "beta"], "expected PATH=VALUE"),
         (["--set", "ensemble.num_members=3"], "multiple of the number of ensemble members"),
     ],
@@ -72,6 +73,10 @@ def test_set_reaches_every_field_and_show_config_lists_them(capsys):
     assert cfg.ensemble.hidden_sizes == (16, 16) and cfg.learner.kind == "mlp"
     assert cfg.planner.label_start == "sequential"
     assert config_from_dict(json.loads(cfg.to_json())) == cfg
+    # an optional group (the cpu preset's label CEM) goes back to its default with null
+    unset = cli.config_from_args(cli.build_parser().parse_args(["--set", "planner.label_cem=null"]))
+    assert cli.config_from_args(cli.build_parser().parse_args([])).planner.label_cem is not None
+    assert unset.planner.label_cem is None and unset.planner.labels == unset.planner.cem
     assert cli.main(["--preset", "smoke", "--show-config", "--set", "beta=0.25"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert "beta=0.25" in lines and "planner.cem.population=32" in lines

@@ -195,11 +195,15 @@ def _set_path(config: Any, parts: list[str], value_text: str, path: str) -> Any:
             f"--set {path}: {type(config).__name__} has no setting {head!r}; settings: {', '.join(sorted(names))}"
         )
     current = getattr(config, head)
+    optional = next(f for f in dataclasses.fields(config) if f.name == head).default is None
     if len(parts) == 1:
         if dataclasses.is_dataclass(current):
+            if optional and value_text == "null":  # an optional group back to its default
+                return dataclasses.replace(config, **{head: None})
             raise ValueError(
                 f"--set {path}: {path} is a group of settings; set one of its "
                 f"fields ({', '.join(f.name for f in dataclasses.fields(current))})"
+                + (" or null (unset: the default applies)" if optional else "")
             )
         new = _coerce(path, current, _parse_value(value_text), value_text)
     elif dataclasses.is_dataclass(current):
@@ -219,7 +223,8 @@ def apply_overrides(config: RunConfig, assignments: Iterable[str]) -> RunConfig:
     ``planner.cem.population=200``, ``ensemble.hidden_sizes=[200,200]``,
     ``learner.kind=mlp``. Values are JSON (numbers, true/false, null, lists) or bare strings,
     and must match the type of the setting they replace; any path :func:`setting_paths` lists
-    can be set. Errors name the assignment."""
+    can be set, and an optional group (``planner.label_cem``) can be unset with ``null``. Errors
+    name the assignment."""
     for assignment in assignments:
         path, sep, value_text = assignment.partition("=")
         path = path.strip()

@@ -86,6 +86,9 @@ def test_render_table_figures_and_summary(tmp_path):
     # the figures draw every task (each has its own configuration, so its own version key)
     cells = [study.load_cell(os.path.join(out, c["cell"])) for c in summary]
     assert {c["config"]["env"] for c in study.figure_cells(cells)} == {"reacher", "pusher"}
+    for rows in (study.table_rows(cells), study.table_rows(cells)[::-1]):  # whatever the version keys' order
+        text = study.render_table(rows)
+        assert text.index("| reacher | linear") < text.index("| pusher | linear")
 
 
 def test_versions_are_never_mixed_in_one_row(tmp_path):

@@ -272,7 +272,10 @@ def render_table(rows: list[dict], baselines: dict | None = None) -> str:
     if zero:
         lines += [f"Doing nothing (zero action) on the same episodes: {'; '.join(zero)}.", ""]
     for section in sorted(dict.fromkeys(r["section"] for r in rows)):
-        vrows = [r for r in rows if r["section"] == section]
+        vrows = sorted(
+            (r for r in rows if r["section"] == section),
+            key=lambda r: (r["task"] != "reacher", r["task"], r["learner"] or "", r["version"]),
+        )  # the paper's order: Reacher first
         commits = sorted({c for r in vrows for c in r["commits"]})
         lines += [
             f"## Preset `{section[0]}`, {section[1]} iterations, algorithm version "

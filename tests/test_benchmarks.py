@@ -337,3 +337,25 @@ def test_model_fit_refits_an_earlier_checkpoint_with_fewer_steps(tmp_path, capsy
     assert "no checkpoint at iteration 3" in capsys.readouterr().err
     with pytest.raises(ValueError, match="EPOCHS/MIN_STEPS"):
         bench.parse_setting("5x2000")
+
+
+def test_returns_at_groups_runs_at_one_iteration(tmp_path, capsys):
+    bench = _import_bench("returns_at")
+    from fitjax import runs
+
+    def run(name, values):
+        d = tmp_path / name
+        d.mkdir()
+        runs.append_metrics(str(d), [{"iteration": i + 1, "learner_return": v} for i, v in enumerate(values)])
+        return str(d)
+
+    new = [run("n0", [-90, -40]), run("n1", [-80, -50])]
+    old = [run("o0", [-70, -50]), run("o1", [-60, -60]), run("o2", [-60, -70])]
+    result = bench.compare([("new", new), ("old", old)], 2, "learner_return")
+    a, b = result["groups"]
+    assert a["values"] == [-40.0, -50.0] and a["mean"] == -45.0 and b["mean"] == -60.0
+    assert result["first_no_worse_than_second_minus_std"] and result["first_minus_second"] == 15.0
+    worse = bench.compare([("old", old), ("new", new)], 2, "learner_return")
+    assert not worse["first_no_worse_than_second_minus_std"]  # -60 < -45 - 5
+    assert bench.main(["--iteration", "3", "new=" + ",".join(new)]) == 2
+    assert "no 'learner_return' at iteration 3" in capsys.readouterr().err

@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 
 import numpy as np
 import pytest
@@ -122,6 +123,15 @@ class _nullcontext:
 def test_resume_without_run_or_checkpoint(tmp_path, capsys):
     assert cli.main(SMALL + ["--out", str(tmp_path / "none"), "--resume"]) == 2
     assert "holds no run" in capsys.readouterr().err
+    # a run stopped before its first checkpoint resumes by starting over (the study relies on it)
+    out = str(tmp_path / "early")
+    args = SMALL + ["--iterations", "2", "--checkpoint-every", "5", "--no-plot", "--out", out]
+    assert cli.main(args + ["--stop-after", "1"]) == 0
+    shutil.rmtree(os.path.join(out, runs.CHECKPOINT_DIR))  # as if killed before its checkpoint
+    runs.append_metrics(out, [{"iteration": 9, "learner_return": 0.0}])  # stale rows are dropped
+    assert cli.main(args + ["--resume"]) == 0
+    assert "no checkpoint yet; starting it from iteration 0" in capsys.readouterr().err
+    assert [r["iteration"] for r in runs.read_metrics(out)] == [1, 2]
 
 
 def test_a_resume_is_recorded_and_never_mixes_algorithm_versions(tmp_path):
@@ -297,7 +307,6 @@ def _git(cwd, *argv):
 
 
 def test_versions_record_the_git_commit_and_never_fail(tmp_path, monkeypatch):
-    import shutil
     import subprocess
 
     got = runs.versions()
@@ -388,7 +397,6 @@ def _extend_args(algo, learner):
 def _extend_runs(tmp_path_factory, algo, learner):
     """Run folders ``short`` (4 iterations), ``extended`` (short, resumed with --iterations 8)
     and ``long`` (8 iterations), built once per module."""
-    import shutil
 
     if (algo, learner) not in _EXTEND_RUNS:
         d = tmp_path_factory.mktemp(f"extend-{algo}-{learner}")

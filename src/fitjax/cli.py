@@ -375,7 +375,11 @@ def start_state(plan: RunPlan):
     init_jit = jax.jit(init)
     state = init_jit(jax.random.PRNGKey(plan.seed))
     start = 0
-    if plan.resume:
+    if plan.resume and not checkpoint.all_steps(plan.checkpoint_dir):
+        # interrupted before its first checkpoint: nothing to restore, so it starts over
+        print("note: --resume: the run has no checkpoint yet; starting it from iteration 0", file=sys.stderr)
+        runs.truncate_metrics(plan.out, 0)
+    elif plan.resume:
         # the newest valid checkpoint, written before or after any extension, grown to cfg
         state, start, skipped = restore.restore_latest(
             plan.checkpoint_dir,

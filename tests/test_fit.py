@@ -216,6 +216,42 @@ def test_several_random_start_rollouts(short_env):
         assert int(m["model_size"]) == 4 * HORIZON
 
 
+def test_supervisor_rollouts_join_the_model_data_only(short_env):
+    """``supervisor_rollouts_every=2``: after iterations 2, 4, ... the supervisor's own MPC
+    episode (psi_i, before the refit) is appended to the model data behind the learner's
+    rollout; the DAgger aggregate, the learner and the learner's rollout are the paper's FIT's."""
+    cfg = _config(supervisor_rollouts_every=2, iterations=4)
+    init, step = make_fit(cfg, short_env)
+    s0 = jax.jit(init)(jax.random.PRNGKey(0))
+    assert s0.transitions.capacity == (1 + 4 + 2) * HORIZON
+    step_jit = jax.jit(step)
+    s1, m1 = step_jit(s0)
+    assert int(m1["model_size"]) == 2 * HORIZON and np.isnan(float(m1["supervisor_rollout_return"]))
+    s2, m2 = step_jit(s1)
+    assert int(m2["model_size"]) == 4 * HORIZON and int(m2["dataset_size"]) == 2 * HORIZON
+    # the paper's FIT from the same key: the same learner data, one episode less of model data
+    ref_init, ref_step = make_fit(_config(iterations=4), short_env)
+    ref_step = jax.jit(ref_step)
+    ref = ref_step(ref_step(jax.jit(ref_init)(jax.random.PRNGKey(0)))[0])[0]
+    np.testing.assert_allclose(s2.dagger.data["obs"], ref.dagger.data["obs"], atol=1e-5)
+    np.testing.assert_allclose(s2.dagger.data["label"], ref.dagger.data["label"], atol=1e-4)
+    np.testing.assert_allclose(
+        s2.transitions.data["obs"][: 3 * HORIZON], ref.transitions.data["obs"][: 3 * HORIZON], atol=1e-5
+    )
+    rows = slice(3 * HORIZON, 4 * HORIZON)  # the supervisor's episode, after the learner's
+    supervisor_actions = np.asarray(s2.transitions.data["action"][rows])
+    assert not np.allclose(supervisor_actions, np.asarray(s2.dagger.data["label"][HORIZON : 2 * HORIZON]))
+    assert np.all(np.abs(supervisor_actions) <= short_env.action_high + 1e-5)
+    obs = np.asarray(s2.transitions.data["obs"][rows])
+    nxt = np.asarray(s2.transitions.data["next_obs"][rows])
+    np.testing.assert_allclose(obs[1:], nxt[:-1], rtol=0, atol=0)  # one contiguous episode
+    assert np.isfinite(float(m2["supervisor_rollout_return"]))
+    with pytest.raises(ValueError, match="supervisor_rollouts_every applies to FIT only"):
+        _config(algo="pets", supervisor_rollouts_every=2)
+    with pytest.raises(ValueError, match="supervisor_rollouts_every must be >= 0"):
+        _config(supervisor_rollouts_every=-1)
+
+
 def test_bad_configs_are_clear():
     with pytest.raises(ValueError, match="unknown environment"):
         make_config(env="hopper")

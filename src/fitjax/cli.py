@@ -140,6 +140,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="relabel the whole aggregate with the newest supervisor each iteration",
     )
     p.add_argument(
+        "--supervisor-rollouts-every",
+        type=int,
+        default=0,
+        metavar="K",
+        help="FIT: every K iterations the supervisor also runs one MPC episode whose transitions "
+        "join its model data (not the paper's method; 0 = off)",
+    )
+    p.add_argument(
         "--precision",
         choices=["float32", "bfloat16"],
         default=None,
@@ -246,6 +254,7 @@ def config_from_args(args) -> RunConfig:
         beta=args.beta,
         beta_decay=args.beta_decay,
         refresh_labels=args.refresh_labels,
+        supervisor_rollouts_every=args.supervisor_rollouts_every,
         eval_every=args.eval_every,
         eval_episodes=args.eval_episodes,
         eval_supervisor_every=args.eval_supervisor_every,

@@ -45,6 +45,7 @@ from typing import Any
 import fitjax
 from fitjax import envs
 from fitjax.algorithms import evaluation
+from fitjax.algorithms.config import config_from_dict
 from fitjax.runs import read_metrics
 from fitjax.runs.plotting import robust_lower_limit
 from fitjax.supervisor.presets import PRESETS
@@ -120,10 +121,19 @@ def _read_json(path: str) -> Any:
         return json.load(f)
 
 
+def _with_defaults(config: dict) -> dict:
+    """A saved configuration with every setting added since it was saved at its default, so a
+    new option that is off keeps old and new cells in one table."""
+    try:
+        return json.loads(config_from_dict(config).to_json())
+    except (TypeError, KeyError, ValueError):
+        return config  # written by other code: compared as it is
+
+
 def version_key(config: dict, versions: dict) -> str:
     """What must agree for two cells to share a table: the run configuration without the
     algorithm, learner and seed, and the code's algorithm version."""
-    shared = {k: v for k, v in config.items() if k not in ("algo", "learner")}
+    shared = {k: v for k, v in _with_defaults(config).items() if k not in ("algo", "learner")}
     blob = json.dumps({"config": shared, "algorithm": versions.get("fitjax-algorithm", "?")}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:10]
 

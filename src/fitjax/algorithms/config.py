@@ -41,6 +41,10 @@ class RunConfig:
     beta: float = 0.0
     beta_decay: float = 1.0
     refresh_labels: bool = False  # relabel the whole aggregate with the newest supervisor
+    # FIT only, not the paper's method: after iterations k, 2k, ... the supervisor also runs one
+    # MPC episode (a training reset, its own key) whose transitions join its model data (not the
+    # DAgger aggregate), so its model sees what its own actions do. 0 = the paper's FIT.
+    supervisor_rollouts_every: int = 0
     # Evaluation protocol (fitjax.algorithms.evaluation): after iterations k, 2k, ... and always after the
     # last, the updated learner on ``eval_episodes`` fixed episodes and the updated supervisor's
     # (PETS: the controller's) MPC on the first ``eval_supervisor_episodes`` of them. 0 = never.
@@ -64,6 +68,12 @@ class RunConfig:
             problems.append(f"random_rollouts must be >= 1, got {self.random_rollouts}")
         if not 0.0 < self.beta_decay <= 1.0:
             problems.append(f"beta_decay must be in (0, 1], got {self.beta_decay}")
+        if self.supervisor_rollouts_every < 0:
+            problems.append(f"supervisor_rollouts_every must be >= 0, got {self.supervisor_rollouts_every}")
+        elif self.supervisor_rollouts_every and self.algo != "fit":
+            problems.append(
+                "supervisor_rollouts_every applies to FIT only (PETS's model data are all its own MPC episodes)"
+            )
         for name in ("eval_every", "eval_supervisor_every"):
             if getattr(self, name) < 0:
                 problems.append(f"{name} must be >= 0, got {getattr(self, name)}")

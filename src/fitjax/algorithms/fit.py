@@ -64,6 +64,11 @@ class FitState:
     eval_key: jax.Array  # constant: the run's evaluation episodes (fitjax.algorithms.evaluation)
 
 
+# fold_in constant of the supervisor's own training episodes (supervisor_rollouts_every), apart
+# from the learner's rollout keys
+_SUPERVISOR_ROLLOUT_STREAM = 0x73757072  # "supr"
+
+
 def _flat(x):
     return x.reshape((-1,) + x.shape[2:])
 
@@ -82,7 +87,9 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
     horizon, rollouts = env.horizon, config.rollouts_per_iteration
     per_iteration = horizon * rollouts
     dagger_capacity = config.iterations * per_iteration
-    model_capacity = horizon * config.random_rollouts + dagger_capacity
+    supervisor_every = config.supervisor_rollouts_every
+    supervisor_episodes = config.iterations // supervisor_every if supervisor_every else 0
+    model_capacity = horizon * (config.random_rollouts + supervisor_episodes) + dagger_capacity
     mixing = config.beta > 0.0
 
     def collection_policy(params, obs, key):
@@ -171,6 +178,7 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
         learner_state, learner_metrics = learner.fit(state.learner, dagger, fit_key)
         # 4. retrain the supervisor on all learner transitions so far (psi_{i+1})
         transitions = add_transitions(state.transitions, traj)
+        transitions, supervisor_rollout = supervisor_rollout_data(transitions, model, roll_key, i + 1)
         ensemble_state, model_metrics = sup.ensemble.train(state.ensemble, transitions, train_key)
 
         # 5. evaluate theta_{i+1} and psi_{i+1} on the run's fixed evaluation episodes
@@ -194,6 +202,7 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
             "iteration": i + 1,
             "collection_return": traj.returns.mean(),
             **evals,
+            **supervisor_rollout,
             "label_learner_gap": jnp.mean(jnp.sum((labels - _flat(traj.actions)) ** 2, -1)),
             "dataset_size": dagger.size,
             "model_size": transitions.size,
@@ -203,6 +212,20 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
             **{f"model/{k}": v for k, v in model_metrics.items()},
         }
         return new_state, metrics
+
+    def supervisor_rollout_data(transitions, model, roll_key, iteration):
+        """``supervisor_rollouts_every``: psi_i's MPC episode added to its model data when due."""
+        if not supervisor_every:
+            return transitions, {}
+        key = jax.random.fold_in(roll_key, _SUPERVISOR_ROLLOUT_STREAM)
+
+        def rollout(buffer):
+            episode = jax.tree.map(lambda x: x[None], sup.planner.mpc_episode(model, key))
+            return add_transitions(buffer, episode), episode.returns.mean()
+
+        due = (iteration % supervisor_every) == 0
+        transitions, ret = jax.lax.cond(due, rollout, lambda b: (b, jnp.float32(jnp.nan)), transitions)
+        return transitions, {"supervisor_rollout_return": ret}
 
     def evaluate(learner_params, model, run_eval_key, key, iteration) -> dict:
         out = {}

@@ -501,7 +501,12 @@ def train(args) -> int:
     cfg = plan.config
     preset = dataclasses.replace(get_preset(cfg.preset, cfg.env), ensemble=cfg.ensemble, planner=cfg.planner)
     print(f"{cfg.algo.upper()} on {cfg.env}, {cfg.iterations} iterations, seed {plan.seed} -> {plan.out}")
-    print(preset.describe() + (f"; learner {cfg.learner.kind}" if cfg.algo == "fit" else ""))
+    every = cfg.supervisor_rollouts_every
+    print(
+        preset.describe()
+        + (f"; learner {cfg.learner.kind}" if cfg.algo == "fit" else "")
+        + (f"; a supervisor MPC episode into its model data every {every} iterations" if every else "")
+    )
     compiled, state, start = start_state(plan)
     stop = cfg.iterations if args.stop_after is None else min(cfg.iterations, start + args.stop_after)
     logger = loggers.make_logger(

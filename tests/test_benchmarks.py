@@ -181,6 +181,13 @@ def test_wallclock_time_to_target_from_run_folders(tmp_path):
     # the MPC evaluations inside an iteration are measurement: taken out unless asked for
     rows = [{"seconds": s, "supervisor_return": (-50.0 if i == 2 else None)} for i, s in enumerate([1, 2, 30, 2, 1])]
     np.testing.assert_allclose(wallclock.training_seconds(rows), [1, 2, 1.5, 2, 1])
+    # an evaluating iteration that also ran the supervisor's own training episode
+    # (supervisor_rollouts_every) keeps that cost: replaced by its like, not by plain iterations
+    rows = [
+        {"seconds": s, "supervisor_return": e, "supervisor_rollout_return": t}
+        for s, e, t in [(1, None, None), (11, None, -9.0), (1, None, None), (2, None, None), (31, -5.0, -9.0)]
+    ]
+    np.testing.assert_allclose(wallclock.training_seconds(rows), [1, 11, 1, 2, 11])
     slow = run("fit_eval", "learner_return", [-60, -50], [1, 20])
     with open(os.path.join(slow, "metrics.jsonl")) as f:
         lines = f.read().replace('"seconds": 20', '"seconds": 20, "supervisor_return": -40.0')

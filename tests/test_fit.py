@@ -224,11 +224,13 @@ def test_supervisor_rollouts_join_the_model_data_only(short_env):
     init, step = make_fit(cfg, short_env)
     s0 = jax.jit(init)(jax.random.PRNGKey(0))
     assert s0.transitions.capacity == (1 + 4 + 2) * HORIZON
-    step_jit = jax.jit(step)
+    traces = []
+    step_jit = jax.jit(lambda state: (traces.append(1), step(state))[1])
     s1, m1 = step_jit(s0)
     assert int(m1["model_size"]) == 2 * HORIZON and np.isnan(float(m1["supervisor_rollout_return"]))
     s2, m2 = step_jit(s1)
     assert int(m2["model_size"]) == 4 * HORIZON and int(m2["dataset_size"]) == 2 * HORIZON
+    assert len(traces) == 1  # the episode is a lax.cond branch: one compiled step for all iterations
     # the paper's FIT from the same key: the same learner data, one episode less of model data
     ref_init, ref_step = make_fit(_config(iterations=4), short_env)
     ref_step = jax.jit(ref_step)

@@ -20,6 +20,12 @@ def test_cells_of_the_full_study():
     argv = cells[0].train_argv("cpu", 100, "runs/x", 30)
     assert argv[argv.index("--learner") + 1] == "linear" and "--regret" in argv
     assert "--regret" not in cells[2].train_argv("cpu", 100, "runs/x", 30)
+    # a FIT variant's study: its PETS cells are the main study's
+    variant = study.make_cells(["pusher"], ["mlp"], [0], pets=False)
+    assert [c.name for c in variant] == ["pusher-fit-mlp-s0"]
+    argv = variant[0].train_argv("cpu", 100, "runs/x", 30, ["--supervisor-rollouts-every", "5"])
+    assert argv[-2:] == ["--supervisor-rollouts-every", "5"]
+    assert study.build_parser().parse_args(["table1", "--no-pets"]).no_pets
 
 
 def _fake_cell(root, task, algo, learner, seed, finals, iterations=4, preset="cpu", algorithm="2"):

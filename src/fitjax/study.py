@@ -2,7 +2,8 @@
 
     python -m fitjax.study table1 --out benchmarks/results/table1 [--tasks reacher pusher]
         [--learners linear mlp] [--seeds 0 1 2] [--preset cpu] [--iterations 100] [--jobs 1]
-        [--runs-dir runs/table1] [--regret-states 30] [--render-only] [-- EXTRA TRAIN.PY FLAGS]
+        [--runs-dir runs/table1] [--regret-states 30] [--no-pets] [--render-only]
+        [-- EXTRA TRAIN.PY FLAGS]
 
 One *cell* per task x {FIT linear, FIT MLP, PETS} x seed, each an ordinary ``train.py`` run
 (``runs-dir/<cell>``, with checkpoints: resume, evaluate and plot it like any run). A cell
@@ -104,14 +105,16 @@ class Cell:
         return argv + list(extra)
 
 
-def make_cells(tasks: Iterable[str], learners: Iterable[str], seeds: Iterable[int]) -> list[Cell]:
+def make_cells(tasks: Iterable[str], learners: Iterable[str], seeds: Iterable[int], pets: bool = True) -> list[Cell]:
     """Every cell, seed-major (a finished seed gives a whole row first): per seed and task,
-    FIT with each learner, then PETS."""
+    FIT with each learner, then PETS (unless ``pets`` is False: a study of a FIT variant whose
+    PETS cells are the main study's)."""
     out = []
     for seed in seeds:
         for task in tasks:
             out += [Cell(task, "fit", learner, seed) for learner in learners]
-            out.append(Cell(task, "pets", None, seed))
+            if pets:
+                out.append(Cell(task, "pets", None, seed))
     return out
 
 
@@ -661,6 +664,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="states per iteration the final supervisor relabels for the regret (default: %(default)s; 0: all)",
     )
     t.add_argument(
+        "--no-pets",
+        action="store_true",
+        help="FIT cells only (a FIT variant through train.py flags after --, e.g. "
+        "-- --supervisor-rollouts-every 5, which PETS does not take)",
+    )
+    t.add_argument(
         "--render-only", action="store_true", help="only render table1.md, the figures and summary.json from --out"
     )
     t.add_argument(
@@ -680,7 +689,7 @@ def main(argv=None) -> int:
     args.regret_states = args.regret_states or None
     fitjax.configure_cpu()  # the zero-action baselines roll MJX out in this process
     if not args.render_only:
-        code = run_cells(make_cells(args.tasks, args.learners, args.seeds), args, extra)
+        code = run_cells(make_cells(args.tasks, args.learners, args.seeds, pets=not args.no_pets), args, extra)
     else:
         code = 0
     result = render(args.out, args.tasks, args.seeds)

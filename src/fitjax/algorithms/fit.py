@@ -6,7 +6,9 @@ fixed-capacity DAgger aggregate; refit the learner on the aggregate; add the lea
 (off-policy) transitions to the supervisor's data and retrain its ensemble (psi_{i+1}); then
 evaluate theta_{i+1} and psi_{i+1} on the run's fixed evaluation episodes
 (:mod:`fitjax.algorithms.evaluation`). ``collection_return`` is the return of the rollout that
-collected S_i (theta_i, before its refit).
+collected S_i (theta_i, before its refit). With ``supervisor_rollouts_every = K`` (not the
+paper's method) psi_i also runs one MPC episode after iterations K, 2K, ..., added to its model
+data only (``supervisor_rollout_return``; ``docs/table1.md`` measures it on Pusher).
 
 Every visited state is labelled with its own key, ``fold_in(label_key, row)`` for its row of
 the aggregate, so another supervisor (the final one, for the regret) can label the same state

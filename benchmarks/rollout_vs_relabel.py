@@ -597,8 +597,9 @@ def main(argv=None):
         f"{args.reps} warm calls (fewer once a measurement used {args.budget:g} s; counts in the CSV), "
         f"`block_until_ready`. Compile = `jax.jit(f).lower(...).compile()`, persistent cache "
         f"{'ON (compile times are cache-dependent)' if cache else 'off'}. Each case ran in its own "
-        f"subprocess; peak RSS = the child's VmHWM. Whole run: {total / 60:.1f} min. The machine was "
-        f"shared with other jobs: single-run numbers are noisy; read the ratios.",
+        f"subprocess; peak RSS = the child's VmHWM. Whole run: {total / 60:.1f} min. Few warm calls per "
+        f"case: single numbers are noisy (about 10%); read the ratios, all from this one run (the "
+        f"load average above says whether the machine was idle when it started).",
         "",
         "Paper (GTX 1080 + 12-core i7, Reacher): PETS rollout 25.25 s vs learner rollout 0.324 s = 78x.",
         "",

@@ -28,6 +28,14 @@ def test_cells_of_the_full_study():
     assert study.build_parser().parse_args(["table1", "--no-pets"]).no_pets
 
 
+def test_pets_cells_start_first_within_a_seed():
+    cells = study.make_cells(["reacher", "pusher"], ["linear", "mlp"], [1, 0])
+    names = [c.name for c in study.start_order(cells)]
+    assert names[:2] == ["reacher-pets-s0", "pusher-pets-s0"]
+    assert names[2:6] == ["reacher-fit-linear-s0", "reacher-fit-mlp-s0", "pusher-fit-linear-s0", "pusher-fit-mlp-s0"]
+    assert {c.seed for c in study.start_order(cells)[6:]} == {1} and sorted(names) == sorted(c.name for c in cells)
+
+
 def _fake_cell(root, task, algo, learner, seed, finals, iterations=4, preset="cpu", algorithm="2"):
     """A cell folder as the study writes it, from synthetic metrics."""
     cfg = make_config(env=task, preset=preset, algo=algo, learner=learner or "linear", iterations=iterations)

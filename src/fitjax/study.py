@@ -118,6 +118,13 @@ def make_cells(tasks: Iterable[str], learners: Iterable[str], seeds: Iterable[in
     return out
 
 
+def start_order(cells: list[Cell]) -> list[Cell]:
+    """The order unfinished cells start in: seed by seed (ascending), PETS cells first within a
+    seed. A PETS cell takes about twice a FIT cell's time (an MPC episode per iteration), so
+    with parallel jobs starting it first keeps a core from idling at the end of a seed."""
+    return sorted(cells, key=lambda c: (c.seed, c.algo != "pets"))
+
+
 # ------------------------------------------------------------------------ reading results
 def _read_json(path: str) -> Any:
     with open(path) as f:
@@ -580,7 +587,7 @@ def run_cells(cells: list[Cell], args, extra: list[str]) -> int:
     running: list[tuple[Cell, subprocess.Popen, float, int]] = []
     failures = 0
     cores = os.cpu_count() or 1
-    queue = list(todo)
+    queue = start_order(todo)
 
     def eta(remaining: int) -> str:
         if not durations:

@@ -90,11 +90,17 @@ def test_render_table_figures_and_summary(tmp_path):
     assert table.count("## Preset") == 1
     assert "| — | — (1.30) | — (does not hold) |" not in pusher  # seed 0 has both cells
     assert "Doing nothing (zero action) on the same episodes: pusher -120.0 (final distance 0.300 m)" in table
+    # the companion table: each cell's mean over its last 3 evaluations (iterations 2-4: value - 1)
+    late = table[table.index("last 3 supervisor evaluations") :]
+    late_row = next(line for line in late.splitlines() if line.startswith("| reacher | linear"))
+    assert "-43.0 ± 2.0 (2)" in late_row and "-49.0 ± 2.0 (2)" in late_row and "-61.0 ± 0.0 (2)" in late_row
+    assert late_row.endswith("| 0.88 | holds |")
     summary = json.load(open(os.path.join(out, "summary.json")))
     assert len(summary) == 6 and {c["cell"] for c in summary} >= {"reacher-pets-s1"}
     first = next(c for c in summary if c["cell"] == "reacher-fit-linear-s0")
     assert first["final"]["learner"]["return_mean"] == -40.0 and first["commit"] == "abcdef123456"
     assert first["regret_final"] == pytest.approx(2.0)
+    assert first["late_returns_last_3_evaluations"] == {"learner": -41.0, "supervisor": -61.0}
     for name in ("figure1.png", "figure2.png"):
         assert os.path.getsize(os.path.join(out, name)) > 10_000
     # the figures draw every task (each has its own configuration, so its own version key)
@@ -116,7 +122,7 @@ def test_versions_are_never_mixed_in_one_row(tmp_path):
     study.render(out, ["reacher"], [0, 1])
     table = open(os.path.join(out, "table1.md")).read()
     assert table.count("## Preset") == 2  # algorithm versions 2 and 3
-    rows = [line for line in table.splitlines() if line.startswith("| reacher | linear")]
+    rows = [line for line in table.splitlines() if line.startswith("| reacher | linear") and "-34.70 /" in line]
     assert len(rows) == 2 and any("-30.0 ± 0.0 (1)" in r for r in rows)
     assert rows[0].split("|")[3] != rows[1].split("|")[3]  # different config ids
     # the figures draw one version per task: the one with the most cells

@@ -58,6 +58,7 @@ PAPER_TABLE1 = {  # (learner, supervisor, PETS) final training returns after 100
     ("pusher", "mlp"): (-70.48, -61.72, -59.41),
 }
 WITHIN = 0.16  # the paper's claim: FIT's learner within 16% of PETS
+LATE_EVALUATIONS = 3  # the companion table: mean of the last 3 supervisor evaluations
 COMPACT_FILES = ("metrics.jsonl", "config.json", "versions.json", "summary.json", "evaluation.json", "regret.json")
 BASELINES_FILE = "baselines.json"
 DISTANCE_SUFFIX = "_final_distance"
@@ -215,6 +216,26 @@ def _final(cell: dict, who: str, field: str = "return_mean") -> float | None:
     return r.get(field)
 
 
+def _evaluation_iterations(cell: dict) -> list[int]:
+    """The iterations at which the cell's supervisor (FIT) or controller (PETS) was evaluated."""
+    key = "pets_return" if cell["config"]["algo"] == "pets" else "supervisor_return"
+    return [r["iteration"] for r in cell["metrics"] if r.get(key) is not None]
+
+
+def _late(cell: dict, who: str, evaluations: int = LATE_EVALUATIONS) -> float | None:
+    """The mean return of ``who`` over the cell's last ``evaluations`` supervisor evaluations
+    (iterations 80, 90, 100 of a 100-iteration cell): the same iterations for the learner,
+    supervisor and PETS, steadier than the last evaluation alone."""
+    at = _evaluation_iterations(cell)[-evaluations:]
+    if len(at) < evaluations or at[-1] != cell["summary"].get("iterations"):
+        return None
+    by_iteration = {r["iteration"]: r.get(f"{who}_return") for r in cell["metrics"]}
+    values = [by_iteration.get(i) for i in at]
+    if any(v is None or not math.isfinite(v) for v in values):
+        return None
+    return sum(values) / len(values)
+
+
 def table_rows(cells: list[dict]) -> list[dict]:
     """One row per (version, task, learner) with the final values over finished seeds."""
     finished = [c for c in cells if c["summary"].get("finished")]
@@ -262,6 +283,13 @@ def table_rows(cells: list[dict]) -> list[dict]:
                 row["matched_seeds"] = matched
                 row["learner_matched"] = _mean_std([_final(c, "learner") for c in fit if c["seed"] in matched])
                 row["pets_matched"] = _mean_std([_final(c, "pets") for c in pets if c["seed"] in matched])
+                row["late"] = {
+                    "learner": _mean_std([_late(c, "learner") for c in fit]),
+                    "supervisor": _mean_std([_late(c, "supervisor") for c in fit]),
+                    "pets": _mean_std([_late(c, "pets") for c in pets]),
+                    "learner_matched": _mean_std([_late(c, "learner") for c in fit if c["seed"] in matched]),
+                    "pets_matched": _mean_std([_late(c, "pets") for c in pets if c["seed"] in matched]),
+                }
                 rows.append(row)
     return rows
 
@@ -269,6 +297,17 @@ def table_rows(cells: list[dict]) -> list[dict]:
 def within_claim(learner: float, pets: float, within: float = WITHIN) -> bool:
     """The paper's claim: the learner's return is at most ``within`` worse than PETS's."""
     return learner >= pets - within * abs(pets)
+
+
+def _ratio_and_claim(row: dict, learner: tuple | None, pets: tuple | None) -> tuple[str, str]:
+    """Learner / PETS and the 16% claim as table text, over the row's matched seeds."""
+    if not (learner and pets):
+        return "—", "—"
+    partial = row["matched_seeds"] != row["fit_seeds"] or row["matched_seeds"] != row["pets_seeds"]
+    seeds = f" [seed{'s' * (len(row['matched_seeds']) > 1)} {','.join(map(str, row['matched_seeds']))}]"
+    suffix = seeds if partial else ""
+    claim = "holds" if within_claim(learner[0], pets[0]) else "does not hold"
+    return f"{learner[0] / pets[0]:.2f}{suffix}", claim + suffix
 
 
 def render_table(rows: list[dict], baselines: dict | None = None) -> str:
@@ -312,13 +351,7 @@ def render_table(rows: list[dict], baselines: dict | None = None) -> str:
         for r in vrows:
             paper = r["paper"]
             paper_txt = " / ".join(f"{v:.2f}" for v in paper) if paper else "—"
-            ratio = claim = "—"
-            if r["learner_matched"] and r["pets_matched"]:
-                lr, pr = r["learner_matched"][0], r["pets_matched"][0]
-                partial = r["matched_seeds"] != r["fit_seeds"] or r["matched_seeds"] != r["pets_seeds"]
-                seeds = f" [seed{'s' * (len(r['matched_seeds']) > 1)} {','.join(map(str, r['matched_seeds']))}]"
-                ratio = f"{lr / pr:.2f}" + (seeds if partial else "")
-                claim = ("holds" if within_claim(lr, pr) else "does not hold") + (seeds if partial else "")
+            ratio, claim = _ratio_and_claim(r, r["learner_matched"], r["pets_matched"])
             if paper:
                 ratio += f" ({paper[0] / paper[2]:.2f})"
                 claim += f" ({'holds' if within_claim(paper[0], paper[2]) else 'does not hold'})"
@@ -330,6 +363,23 @@ def render_table(rows: list[dict], baselines: dict | None = None) -> str:
                 f"{_fmt(r['supervisor_return'], len(r['fit_seeds']))} | "
                 f"{_fmt(r['pets_return'], len(r['pets_seeds']))} | {ratio} | {claim} | {dist} |"
             )
+        lines += [
+            "",
+            f"The same cells, each cell's mean over its last {LATE_EVALUATIONS} supervisor evaluations "
+            "(a 100-iteration cell evaluated every 10: iterations 80, 90, 100; the same iterations for learner, supervisor and PETS; "
+            "a single 3-episode evaluation is noisy), then mean ± std over seeds:",
+            "",
+            "| task | learner | config | ours: learner | ours: supervisor | ours: PETS | learner / PETS | within 16% |",
+            "|---|---|---|---:|---:|---:|---:|---|",
+        ]
+        for r in vrows:
+            late = r["late"]
+            ratio, claim = _ratio_and_claim(r, late["learner_matched"], late["pets_matched"])
+            lines.append(
+                f"| {r['task']} | {r['learner'] or '—'} | {r['version']} | "
+                f"{_fmt(late['learner'], len(r['fit_seeds']))} | {_fmt(late['supervisor'], len(r['fit_seeds']))} | "
+                f"{_fmt(late['pets'], len(r['pets_seeds']))} | {ratio} | {claim} |"
+            )
         lines.append("")
     if not rows:
         lines.append("No cell has finished yet.")
@@ -337,7 +387,8 @@ def render_table(rows: list[dict], baselines: dict | None = None) -> str:
 
 
 def study_summary(cells: list[dict]) -> list[dict]:
-    """Every cell: seed, iterations, final returns / distances / success, wall-clock, commit."""
+    """Every cell: seed, iterations, final returns / distances / success, the late-run mean
+    returns (:func:`_late`), wall-clock, commit."""
     out = []
     for c in sorted(cells, key=lambda c: c["name"]):
         s = c["summary"]
@@ -354,6 +405,10 @@ def study_summary(cells: list[dict]) -> list[dict]:
                 "iterations_completed": s.get("iterations_completed"),
                 "finished": s.get("finished"),
                 "final": s.get("final"),
+                f"late_returns_last_{LATE_EVALUATIONS}_evaluations": {
+                    who: _late(c, who)
+                    for who in (("pets",) if c["config"]["algo"] == "pets" else ("learner", "supervisor"))
+                },
                 "train_seconds": s.get("train_seconds"),
                 "commit": c["commit"],
                 "regret_final": c["regret"]["regret"][-1] if c["regret"] else None,

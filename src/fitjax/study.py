@@ -366,8 +366,9 @@ def render_table(rows: list[dict], baselines: dict | None = None) -> str:
         lines += [
             "",
             f"The same cells, each cell's mean over its last {LATE_EVALUATIONS} supervisor evaluations "
-            "(a 100-iteration cell evaluated every 10: iterations 80, 90, 100; the same iterations for learner, supervisor and PETS; "
-            "a single 3-episode evaluation is noisy), then mean ± std over seeds:",
+            "(a 100-iteration cell evaluated every 10: iterations 80, 90, 100; the same iterations "
+            "for learner, supervisor and PETS; a single 3-episode evaluation is noisy), then mean ± std "
+            "over seeds:",
             "",
             "| task | learner | config | ours: learner | ours: supervisor | ours: PETS | learner / PETS | within 16% |",
             "|---|---|---|---:|---:|---:|---:|---|",

@@ -2,6 +2,7 @@
 
     python benchmarks/wallclock.py --fit RUN [RUN ...] --pets RUN [RUN ...] \
         [--out benchmarks/results/wallclock] [--title TEXT]
+    python benchmarks/wallclock.py --pairs benchmarks/results/table1 --out DIR   # every pair
 
 Each run's wall-clock is the cumulative ``seconds`` of its ``metrics.jsonl`` (compile time
 excluded). By default the periodic MPC evaluations are taken out, since they are measurement,
@@ -28,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 
 import numpy as np
@@ -155,6 +157,115 @@ def compare(fit_runs: list[str], pets_runs: list[str], with_evaluation: bool = F
     }
 
 
+CELL_NAME = re.compile(r"^(?P<task>[a-z]+)-(?:fit-(?P<learner>[a-z]+)|pets)-s(?P<seed>\d+)$")
+
+
+def _finished(folder: str) -> bool:
+    path = os.path.join(folder, "summary.json")
+    if not os.path.exists(path):
+        return False
+    with open(path) as f:
+        return bool(json.load(f).get("finished"))
+
+
+def pairs(results_dir: str, with_evaluation: bool = False) -> list[dict]:
+    """Every finished FIT cell of a Table 1 results folder (``fitjax.study``) against the PETS
+    cell of the same task and seed (same goals): :func:`compare` of each pair."""
+    cells = {}
+    for name in sorted(os.listdir(results_dir)):
+        m = CELL_NAME.match(name)
+        if m and _finished(os.path.join(results_dir, name)):
+            cells[(m["task"], m["learner"], int(m["seed"]))] = os.path.join(results_dir, name)
+    out = []
+    for (task, learner, seed), fit in sorted(cells.items(), key=lambda kv: (kv[0][0], kv[0][1] or "", kv[0][2])):
+        pets = cells.get((task, None, seed))
+        if learner is None or pets is None:
+            continue
+        r = compare([fit], [pets], with_evaluation)
+        out.append(
+            {
+                "task": task,
+                "learner": learner,
+                "seed": seed,
+                "fit_iteration_seconds": r["fit_iteration_seconds"],
+                "pets_iteration_seconds": r["pets_iteration_seconds"],
+                "pets_over_fit_iteration": r["pets_over_fit_iteration"],
+                "fit_total_seconds": r["fit_total_seconds"],
+                "pets_total_seconds": r["pets_total_seconds"],
+                "fit_final_return": r["fit"]["return"][-1],
+                "pets_final_return": r["pets"]["return"][-1],
+                "target_return": r["target_return"],
+                "fit_seconds_to_target": r["fit_seconds_to_target"],
+                "pets_seconds_to_target": r["pets_seconds_to_target"],
+                "fit_over_pets_time_to_target": r["fit_over_pets_time_to_target"],
+                "meets_time_goal": meets_time_goal(r["fit_seconds_to_target"], r["pets_seconds_to_target"]),
+                "within": {
+                    tol: {k: w[k] for k in ("fit_seconds", "pets_seconds", "fit_over_pets")}
+                    for tol, w in r["within"].items()
+                },
+                "load_average_median": {
+                    "fit": r["machine"][os.path.relpath(fit)]["load_average_median"],
+                    "pets": r["machine"][os.path.relpath(pets)]["load_average_median"],
+                },
+            }
+        )
+    return out
+
+
+def meets_time_goal(fit_seconds: float | None, pets_seconds: float | None, share: float = 1 / 3) -> bool:
+    """Issue 19's goal: FIT reaches the target in at most ``share`` of PETS's time (or PETS never does)."""
+    if fit_seconds is None:
+        return False
+    return pets_seconds is None or fit_seconds <= share * pets_seconds
+
+
+def _time_ratio(fit_seconds: float | None, pets_seconds: float | None) -> str:
+    if fit_seconds is None:
+        return "FIT never"
+    if pets_seconds is None:
+        return "PETS never (FIT wins)"
+    return f"{fit_seconds / pets_seconds:.2f}"
+
+
+def pairs_markdown(rows: list[dict], results_dir: str) -> str:
+    """The pairs as a markdown table: iteration cost, training time and time to target."""
+    lines = [
+        f"# FIT vs PETS in wall-clock, every Table 1 pair of `{results_dir}`",
+        "",
+        "One row per finished FIT cell and the PETS cell of the same task and seed (same goals). "
+        "Seconds are each run's own `metrics.jsonl` with the periodic MPC evaluations taken out "
+        "(`benchmarks/wallclock.py`); the cells ran one core each, beside whatever the other core "
+        "ran, so the two runs of a pair did not always run side by side: read the ratios as "
+        "indicative. Target: the higher of the two final returns; time to target FIT / PETS is the "
+        "issue's measure (goal ≤ 0.33), also for within 5% and 16% of the target.",
+        "",
+        "| task | learner | seed | iteration s: FIT / PETS | PETS / FIT iteration | training min: FIT / PETS "
+        "| final: learner / PETS | time to target FIT / PETS | within 5% | within 16% |",
+        "|---|---|---:|---|---:|---|---|---:|---:|---:|",
+    ]
+    for p in rows:
+        within = {k: _time_ratio(w["fit_seconds"], w["pets_seconds"]) for k, w in p["within"].items()}
+        lines.append(
+            f"| {p['task']} | {p['learner']} | {p['seed']} | {p['fit_iteration_seconds']:.1f} / "
+            f"{p['pets_iteration_seconds']:.1f} | {p['pets_over_fit_iteration']:.2f}× | "
+            f"{p['fit_total_seconds'] / 60:.1f} / {p['pets_total_seconds'] / 60:.1f} | "
+            f"{p['fit_final_return']:.1f} / {p['pets_final_return']:.1f} | "
+            f"{_time_ratio(p['fit_seconds_to_target'], p['pets_seconds_to_target'])} | {within.get('0.05', '—')} | "
+            f"{within.get('0.16', '—')} |"
+        )
+    if not rows:
+        lines.append("No finished FIT / PETS pair yet.")
+    ratios = [p["pets_over_fit_iteration"] for p in rows if p["pets_over_fit_iteration"]]
+    if ratios:
+        met = sum(p["meets_time_goal"] for p in rows)
+        lines += [
+            "",
+            f"PETS / FIT iteration over {len(ratios)} pairs: mean {np.mean(ratios):.2f}×, min "
+            f"{min(ratios):.2f}×. Time to target within a third of PETS's: {met} of {len(rows)} pairs.",
+        ]
+    return "\n".join(lines) + "\n"
+
+
 def plot(result: dict, path: str, title: str) -> None:
     import matplotlib
 
@@ -185,12 +296,36 @@ def plot(result: dict, path: str, title: str) -> None:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--fit", nargs="+", required=True, help="FIT run folders")
-    p.add_argument("--pets", nargs="+", required=True, help="PETS run folders")
+    p.add_argument("--fit", nargs="+", help="FIT run folders")
+    p.add_argument("--pets", nargs="+", help="PETS run folders")
+    p.add_argument(
+        "--pairs", metavar="TABLE1_DIR", help="every FIT / PETS pair of a Table 1 results folder (pairs.md, .json)"
+    )
     p.add_argument("--out", default=os.path.join("benchmarks", "results", "wallclock"))
     p.add_argument("--title", default="FIT learner vs PETS: return against training wall-clock")
     p.add_argument("--with-evaluation", action="store_true", help="count the periodic MPC evaluations too")
     args = p.parse_args(argv)
+    if args.pairs:
+        if args.fit or args.pets:
+            p.error("--pairs takes no --fit / --pets")
+        if not os.path.isdir(args.pairs):
+            print(f"wallclock: error: {args.pairs!r} is not a folder", file=sys.stderr)
+            return 2
+        try:
+            rows = pairs(args.pairs, args.with_evaluation)
+        except (ValueError, FileNotFoundError) as err:
+            print(f"wallclock: error: {err}", file=sys.stderr)
+            return 2
+        os.makedirs(args.out, exist_ok=True)
+        with open(os.path.join(args.out, "pairs.json"), "w") as f:
+            json.dump(rows, f, indent=2)
+        text = pairs_markdown(rows, os.path.relpath(args.pairs))
+        with open(os.path.join(args.out, "pairs.md"), "w") as f:
+            f.write(text)
+        print(text)
+        return 0
+    if not (args.fit and args.pets):
+        p.error("give --fit and --pets run folders, or --pairs TABLE1_DIR")
     try:
         result = compare(args.fit, args.pets, args.with_evaluation)
     except (ValueError, FileNotFoundError) as err:

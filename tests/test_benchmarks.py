@@ -197,6 +197,43 @@ def test_wallclock_time_to_target_from_run_folders(tmp_path):
     assert wallclock.curve(slow, "learner_return", with_evaluation=True)[1].tolist() == [1.0, 21.0]
 
 
+def test_wallclock_pairs_every_fit_cell_with_the_pets_cell_of_its_seed(tmp_path):
+    wallclock = _import_bench("wallclock")
+    from fitjax import runs
+
+    table = tmp_path / "table1"
+
+    def cell(name, key, returns, seconds, finished=True):
+        d = table / name
+        d.mkdir(parents=True)
+        runs.append_metrics(
+            str(d), [{"iteration": i + 1, "seconds": s, key: r} for i, (r, s) in enumerate(zip(returns, seconds))]
+        )
+        (d / "summary.json").write_text(json.dumps({"finished": finished}))
+
+    cell("reacher-fit-linear-s0", "learner_return", [-90, -50, -45], [1, 1, 1])
+    cell("reacher-pets-s0", "pets_return", [None, -50, None, -48], [4, 4, 4, 4])  # evaluated every 2nd
+    cell("reacher-fit-mlp-s1", "learner_return", [-60, -40, -40], [1, 1, 1])  # no PETS of seed 1
+    cell("reacher-fit-mlp-s0", "learner_return", [-90, -80, -70], [1, 1, 1], finished=False)
+    rows = wallclock.pairs(str(table))
+    assert [(r["task"], r["learner"], r["seed"]) for r in rows] == [("reacher", "linear", 0)]
+    (r,) = rows
+    assert r["target_return"] == -45.0 and r["pets_over_fit_iteration"] == 4.0
+    assert r["fit_seconds_to_target"] == 3.0 and r["pets_seconds_to_target"] is None and r["meets_time_goal"]
+    assert r["within"]["0.16"] == {"fit_seconds": 2.0, "pets_seconds": 8.0, "fit_over_pets": 0.25}
+    assert wallclock.meets_time_goal(3.0, 9.0) and not wallclock.meets_time_goal(3.1, 9.0)
+    assert not wallclock.meets_time_goal(None, 9.0)
+    assert wallclock.main(["--pairs", str(table), "--out", str(tmp_path / "out")]) == 0
+    md = (tmp_path / "out" / "pairs.md").read_text()
+    assert "| reacher | linear | 0 | 1.0 / 4.0 | 4.00× |" in md and "PETS never (FIT wins)" in md
+    assert "1 of 1 pairs" in md
+    assert wallclock.main(["--pairs", str(tmp_path / "nowhere")]) == 2
+    with pytest.raises(SystemExit):
+        wallclock.main(["--pairs", str(table), "--fit", str(table / "reacher-fit-linear-s0")])
+    with pytest.raises(SystemExit):
+        wallclock.main([])
+
+
 def test_compare_runs_ignores_only_the_wall_clock(tmp_path):
     compare_runs = _import_bench("compare_runs")
     from fitjax import runs

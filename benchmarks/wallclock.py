@@ -308,30 +308,28 @@ def main(argv=None) -> int:
     if args.pairs:
         if args.fit or args.pets:
             p.error("--pairs takes no --fit / --pets")
-        if not os.path.isdir(args.pairs):
-            print(f"wallclock: error: {args.pairs!r} is not a folder", file=sys.stderr)
-            return 2
-        try:
-            rows = pairs(args.pairs, args.with_evaluation)
-        except (ValueError, FileNotFoundError) as err:
-            print(f"wallclock: error: {err}", file=sys.stderr)
-            return 2
-        os.makedirs(args.out, exist_ok=True)
-        with open(os.path.join(args.out, "pairs.json"), "w") as f:
-            json.dump(rows, f, indent=2)
-        text = pairs_markdown(rows, os.path.relpath(args.pairs))
-        with open(os.path.join(args.out, "pairs.md"), "w") as f:
-            f.write(text)
-        print(text)
-        return 0
-    if not (args.fit and args.pets):
+    elif not (args.fit and args.pets):
         p.error("give --fit and --pets run folders, or --pairs TABLE1_DIR")
     try:
-        result = compare(args.fit, args.pets, args.with_evaluation)
+        if args.pairs and not os.path.isdir(args.pairs):
+            raise FileNotFoundError(f"{args.pairs!r} is not a folder")
+        result = (
+            pairs(args.pairs, args.with_evaluation)
+            if args.pairs
+            else compare(args.fit, args.pets, args.with_evaluation)
+        )
     except (ValueError, FileNotFoundError) as err:
         print(f"wallclock: error: {err}", file=sys.stderr)
         return 2
     os.makedirs(args.out, exist_ok=True)
+    if args.pairs:
+        with open(os.path.join(args.out, "pairs.json"), "w") as f:
+            json.dump(result, f, indent=2)
+        text = pairs_markdown(result, os.path.relpath(args.pairs))
+        with open(os.path.join(args.out, "pairs.md"), "w") as f:
+            f.write(text)
+        print(text)
+        return 0
     with open(os.path.join(args.out, "wallclock.json"), "w") as f:
         json.dump(result, f, indent=2)
     plot(result, os.path.join(args.out, "wallclock.png"), args.title)

@@ -3,6 +3,7 @@
     python benchmarks/wallclock.py --fit RUN [RUN ...] --pets RUN [RUN ...] \
         [--out benchmarks/results/wallclock] [--title TEXT]
     python benchmarks/wallclock.py --pairs benchmarks/results/table1 --out DIR   # every pair
+    python benchmarks/wallclock.py --pairs VARIANT_DIR --pets-from benchmarks/results/table1 --out DIR
 
 Each run's wall-clock is the cumulative ``seconds`` of its ``metrics.jsonl`` (compile time
 excluded). By default the periodic MPC evaluations are taken out, since they are measurement,
@@ -11,8 +12,9 @@ every ``--eval-supervisor-every`` iterations) run inside the compiled step of th
 so an evaluating iteration's seconds are replaced by the median of the non-evaluating
 iterations within 5 of it in the same run (the learner's own evaluation, a few policy episodes
 per iteration, is kept). ``--with-evaluation`` uses the raw seconds. The curves are FIT's
-``learner_return`` and PETS's ``pets_return`` on the runs' fixed evaluation episodes
-(``fitjax.algorithms.evaluation``); several runs of one kind are drawn as their mean over the
+learner and PETS's controller on the runs' fixed evaluation episodes
+(``fitjax.algorithms.evaluation``), the learner on the same episodes as PETS (the first 3 of
+its 5: ``return_on_first_episodes``, like for like); several runs of one kind are drawn as their mean over the
 evaluations both have.
 
 The target is the higher of PETS's final return and FIT's final return (means over the runs);
@@ -34,7 +36,7 @@ import sys
 
 import numpy as np
 
-from fitjax.runs import read_metrics
+from fitjax.runs import read_metrics, return_on_first_episodes
 
 TOLERANCES = (0.05, 0.16)
 
@@ -63,8 +65,11 @@ def training_seconds(rows: list[dict]) -> np.ndarray:
     return out
 
 
-def curve(run_dir: str, key: str, with_evaluation: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(iterations, cumulative seconds, returns) at the iterations where ``key`` was evaluated."""
+def curve(
+    run_dir: str, key: str, with_evaluation: bool = False, episodes: int | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(iterations, cumulative seconds, returns) at the iterations where ``key`` was evaluated;
+    with ``episodes``, the mean over the first ``episodes`` evaluation episodes only."""
     rows = read_metrics(run_dir)
     if not rows:
         raise ValueError(f"{run_dir!r} has no metrics")
@@ -75,12 +80,19 @@ def curve(run_dir: str, key: str, with_evaluation: bool = False) -> tuple[np.nda
     at = [i for i, r in enumerate(rows) if r.get(key) is not None]
     if not at:
         raise ValueError(f"{run_dir!r} has no {key!r} evaluations")
-    return (np.asarray([rows[i]["iteration"] for i in at]), seconds[at], np.asarray([float(rows[i][key]) for i in at]))
+    if episodes:
+        who = key.removesuffix("_return")
+        values = [return_on_first_episodes(rows[i], who, episodes) for i in at]
+        if any(v is None for v in values):
+            raise ValueError(f"{run_dir!r}: {key!r} was not evaluated on {episodes} episodes at every evaluation")
+    else:
+        values = [float(rows[i][key]) for i in at]
+    return (np.asarray([rows[i]["iteration"] for i in at]), seconds[at], np.asarray(values, np.float64))
 
 
-def mean_curve(runs: list[str], key: str, with_evaluation: bool = False) -> dict:
+def mean_curve(runs: list[str], key: str, with_evaluation: bool = False, episodes: int | None = None) -> dict:
     """Mean over runs at the evaluated iterations they share (seconds and returns)."""
-    curves = [curve(r, key, with_evaluation) for r in runs]
+    curves = [curve(r, key, with_evaluation, episodes) for r in runs]
     common = sorted(set.intersection(*(set(c[0].tolist()) for c in curves)))
     pick = lambda c, j: np.asarray([c[j][list(c[0]).index(i)] for i in common])
     seconds = np.stack([pick(c, 1) for c in curves])
@@ -115,8 +127,18 @@ def machine(run_dir: str) -> dict:
     }
 
 
+def evaluation_episodes(run_dir: str, who: str) -> int:
+    """How many episodes ``who``'s evaluations of a run have (the first evaluated row's)."""
+    for r in read_metrics(run_dir):
+        if r.get(f"{who}_episode_returns"):
+            return len(r[f"{who}_episode_returns"])
+    raise ValueError(f"{run_dir!r} has no {who!r} evaluation episodes")
+
+
 def compare(fit_runs: list[str], pets_runs: list[str], with_evaluation: bool = False) -> dict:
-    fit = mean_curve(fit_runs, "learner_return", with_evaluation)
+    # like for like: the learner on the goals PETS is evaluated on (the first of its own)
+    episodes = min(evaluation_episodes(r, "pets") for r in pets_runs)
+    fit = mean_curve(fit_runs, "learner_return", with_evaluation, episodes)
     pets = mean_curve(pets_runs, "pets_return", with_evaluation)
     target = max(float(fit["return"][-1]), float(pets["return"][-1]))
     t_fit, t_pets = time_to(fit, target), time_to(pets, target)
@@ -143,6 +165,7 @@ def compare(fit_runs: list[str], pets_runs: list[str], with_evaluation: bool = F
         "fit_runs": [os.path.relpath(r) for r in fit_runs],
         "pets_runs": [os.path.relpath(r) for r in pets_runs],
         "evaluation_seconds": "included" if with_evaluation else "excluded (estimated, see the docstring)",
+        "evaluation_episodes": episodes,
         "target_return": target,
         "fit_seconds_to_target": t_fit,
         "pets_seconds_to_target": t_pets,
@@ -157,7 +180,8 @@ def compare(fit_runs: list[str], pets_runs: list[str], with_evaluation: bool = F
     }
 
 
-CELL_NAME = re.compile(r"^(?P<task>[a-z]+)-(?:fit-(?P<learner>[a-z]+)|pets)-s(?P<seed>\d+)$")
+# a study cell (``fitjax.study``), or a FIT variant's (``pusher-fit-mlp-s0-supervisor-rollouts-5``)
+CELL_NAME = re.compile(r"^(?P<task>[a-z]+)-(?:fit-(?P<learner>[a-z]+)|pets)-s(?P<seed>\d+)(?:-(?P<variant>[\w.-]+))?$")
 
 
 def _finished(folder: str) -> bool:
@@ -168,24 +192,34 @@ def _finished(folder: str) -> bool:
         return bool(json.load(f).get("finished"))
 
 
-def pairs(results_dir: str, with_evaluation: bool = False) -> list[dict]:
-    """Every finished FIT cell of a Table 1 results folder (``fitjax.study``) against the PETS
-    cell of the same task and seed (same goals): :func:`compare` of each pair."""
+def _cells(folder: str) -> dict:
+    """The finished cells of a folder by (task, learner or None for PETS, seed, variant or "")."""
     cells = {}
-    for name in sorted(os.listdir(results_dir)):
+    for name in sorted(os.listdir(folder)):
         m = CELL_NAME.match(name)
-        if m and _finished(os.path.join(results_dir, name)):
-            cells[(m["task"], m["learner"], int(m["seed"]))] = os.path.join(results_dir, name)
+        if m and _finished(os.path.join(folder, name)):
+            cells[(m["task"], m["learner"], int(m["seed"]), m["variant"] or "")] = os.path.join(folder, name)
+    return cells
+
+
+def pairs(results_dir: str, with_evaluation: bool = False, pets_dir: str | None = None) -> list[dict]:
+    """Every finished FIT cell of a Table 1 results folder (``fitjax.study``) against the PETS
+    cell of the same task and seed (same goals): :func:`compare` of each pair. With
+    ``pets_dir``, the PETS cells are that folder's (a FIT variant's cells against the main
+    study's PETS)."""
+    cells = _cells(results_dir)
+    pets_cells = _cells(pets_dir) if pets_dir else cells
     out = []
-    for (task, learner, seed), fit in sorted(cells.items(), key=lambda kv: (kv[0][0], kv[0][1] or "", kv[0][2])):
-        pets = cells.get((task, None, seed))
+    order = lambda kv: (kv[0][0], kv[0][1] or "", *kv[0][2:])  # noqa: E731
+    for (task, learner, seed, variant), fit in sorted(cells.items(), key=order):
+        pets = pets_cells.get((task, None, seed, ""))
         if learner is None or pets is None:
             continue
         r = compare([fit], [pets], with_evaluation)
         out.append(
             {
                 "task": task,
-                "learner": learner,
+                "learner": learner + (f" ({variant})" if variant else ""),
                 "seed": seed,
                 "fit_iteration_seconds": r["fit_iteration_seconds"],
                 "pets_iteration_seconds": r["pets_iteration_seconds"],
@@ -227,12 +261,14 @@ def _time_ratio(fit_seconds: float | None, pets_seconds: float | None) -> str:
     return f"{fit_seconds / pets_seconds:.2f}"
 
 
-def pairs_markdown(rows: list[dict], results_dir: str) -> str:
+def pairs_markdown(rows: list[dict], results_dir: str, pets_dir: str | None = None) -> str:
     """The pairs as a markdown table: iteration cost, training time and time to target."""
     lines = [
-        f"# FIT vs PETS in wall-clock, every Table 1 pair of `{results_dir}`",
+        f"# FIT vs PETS in wall-clock, every Table 1 pair of `{results_dir}`"
+        + (f" (PETS cells: `{pets_dir}`)" if pets_dir else ""),
         "",
-        "One row per finished FIT cell and the PETS cell of the same task and seed (same goals). "
+        "One row per finished FIT cell and the PETS cell of the same task and seed (same goals; "
+        "the learner scored on PETS's 3 evaluation episodes, the first of its 5). "
         "Seconds are each run's own `metrics.jsonl` with the periodic MPC evaluations taken out "
         "(`benchmarks/wallclock.py`); the cells ran one core each, beside whatever the other core "
         "ran, so the two runs of a pair did not always run side by side: read the ratios as "
@@ -301,6 +337,9 @@ def main(argv=None) -> int:
     p.add_argument(
         "--pairs", metavar="TABLE1_DIR", help="every FIT / PETS pair of a Table 1 results folder (pairs.md, .json)"
     )
+    p.add_argument(
+        "--pets-from", metavar="DIR", help="with --pairs: take the PETS cells from this folder (a FIT variant's pairs)"
+    )
     p.add_argument("--out", default=os.path.join("benchmarks", "results", "wallclock"))
     p.add_argument("--title", default="FIT learner vs PETS: return against training wall-clock")
     p.add_argument("--with-evaluation", action="store_true", help="count the periodic MPC evaluations too")
@@ -310,11 +349,14 @@ def main(argv=None) -> int:
             p.error("--pairs takes no --fit / --pets")
     elif not (args.fit and args.pets):
         p.error("give --fit and --pets run folders, or --pairs TABLE1_DIR")
+    if args.pets_from and not args.pairs:
+        p.error("--pets-from goes with --pairs")
     try:
-        if args.pairs and not os.path.isdir(args.pairs):
-            raise FileNotFoundError(f"{args.pairs!r} is not a folder")
+        for folder in (args.pairs, args.pets_from):
+            if folder and not os.path.isdir(folder):
+                raise FileNotFoundError(f"{folder!r} is not a folder")
         result = (
-            pairs(args.pairs, args.with_evaluation)
+            pairs(args.pairs, args.with_evaluation, args.pets_from)
             if args.pairs
             else compare(args.fit, args.pets, args.with_evaluation)
         )
@@ -325,7 +367,7 @@ def main(argv=None) -> int:
     if args.pairs:
         with open(os.path.join(args.out, "pairs.json"), "w") as f:
             json.dump(result, f, indent=2)
-        text = pairs_markdown(result, os.path.relpath(args.pairs))
+        text = pairs_markdown(result, os.path.relpath(args.pairs), args.pets_from and os.path.relpath(args.pets_from))
         with open(os.path.join(args.out, "pairs.md"), "w") as f:
             f.write(text)
         print(text)

@@ -5,6 +5,7 @@ import csv
 import json
 import math
 import os
+import shutil
 import subprocess
 import sys
 
@@ -135,6 +136,15 @@ def test_planner_quick(tmp_path):
         assert heading in md
 
 
+def _evaluation(key, value):
+    """A metrics row's evaluation: the learner's 5 episodes (the first 3, PETS's goals, average
+    ``value``; all 5 average more), MPC's 3."""
+    if value is None:
+        return {key: None}
+    episodes = [value] * 3 + ([value + 10.0] * 2 if key == "learner_return" else [])
+    return {key: sum(episodes) / len(episodes), key.replace("_return", "_episode_returns"): episodes}
+
+
 def test_wallclock_time_to_target_from_run_folders(tmp_path):
     wallclock = _import_bench("wallclock")
     from fitjax import runs
@@ -145,7 +155,7 @@ def test_wallclock_time_to_target_from_run_folders(tmp_path):
         runs.append_metrics(
             str(d),
             [
-                {"iteration": i + 1, "seconds": s, key: (r if (i + 1) % every == 0 else None)}
+                {"iteration": i + 1, "seconds": s, **_evaluation(key, r if (i + 1) % every == 0 else None)}
                 for i, (r, s) in enumerate(zip(returns, seconds))
             ],
         )
@@ -157,6 +167,7 @@ def test_wallclock_time_to_target_from_run_folders(tmp_path):
     ]
     pets = [run("pets", "pets_return", [-70, -60, -50, -48], [5, 5, 5, 5], every=2)]
     result = wallclock.compare(fit, pets)
+    assert result["evaluation_episodes"] == 3  # the learner scored on PETS's 3 goals
     assert result["fit"]["iterations"] == [1, 2, 3, 4]
     np.testing.assert_allclose(result["fit"]["return"], [-85, -55, -45, -45])
     assert result["pets"]["iterations"] == [2, 4]
@@ -207,7 +218,11 @@ def test_wallclock_pairs_every_fit_cell_with_the_pets_cell_of_its_seed(tmp_path)
         d = table / name
         d.mkdir(parents=True)
         runs.append_metrics(
-            str(d), [{"iteration": i + 1, "seconds": s, key: r} for i, (r, s) in enumerate(zip(returns, seconds))]
+            str(d),
+            [
+                {"iteration": i + 1, "seconds": s, **_evaluation(key, r)}
+                for i, (r, s) in enumerate(zip(returns, seconds))
+            ],
         )
         (d / "summary.json").write_text(json.dumps({"finished": finished}))
 
@@ -228,6 +243,15 @@ def test_wallclock_pairs_every_fit_cell_with_the_pets_cell_of_its_seed(tmp_path)
     assert "| reacher | linear | 0 | 1.0 / 4.0 | 4.00× |" in md and "PETS never (FIT wins)" in md
     assert "1 of 1 pairs" in md
     assert wallclock.main(["--pairs", str(tmp_path / "nowhere")]) == 2
+    # a FIT variant's cells against the main study's PETS cells
+    variant = tmp_path / "variant"
+    shutil.copytree(table / "reacher-fit-linear-s0", variant / "reacher-fit-linear-s0-supervisor-rollouts-5")
+    (v,) = wallclock.pairs(str(variant), pets_dir=str(table))
+    assert v["learner"] == "linear (supervisor-rollouts-5)" and v["target_return"] == r["target_return"]
+    assert wallclock.pairs(str(variant)) == []  # no PETS cell of its own
+    assert wallclock.main(["--pairs", str(variant), "--pets-from", str(tmp_path / "nowhere")]) == 2
+    with pytest.raises(SystemExit):
+        wallclock.main(["--fit", str(table / "reacher-fit-linear-s0"), "--pets-from", str(table)])
     with pytest.raises(SystemExit):
         wallclock.main(["--pairs", str(table), "--fit", str(table / "reacher-fit-linear-s0")])
     with pytest.raises(SystemExit):

@@ -260,6 +260,14 @@ def test_summarize_returns():
     assert runs.summarize_returns(rows, "pets_return") is None
 
 
+def test_return_on_first_episodes_is_the_learner_on_mpcs_goals():
+    row = {"learner_episode_returns": [-10.0, -20.0, -30.0, -1.0, -1.0], "pets_episode_returns": [-5.0, None]}
+    assert runs.return_on_first_episodes(row, "learner", 3) == -20.0
+    assert runs.return_on_first_episodes(row, "learner", 6) is None  # fewer episodes than asked
+    assert runs.return_on_first_episodes(row, "pets", 2) is None  # a missing (NaN) episode
+    assert runs.return_on_first_episodes(row, "supervisor", 1) is None  # not evaluated
+
+
 def test_plot_axis_ignores_rare_blowups():
     from fitjax.runs.plotting import robust_lower_limit
 

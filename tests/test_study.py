@@ -50,7 +50,9 @@ def _fake_cell(root, task, algo, learner, seed, finals, iterations=4, preset="cp
             row[f"{who}_return_std"] = 1.0
             row[f"{who}_final_distance"] = 0.2
             row[f"{who}_success_rate"] = 0.0
-            row[f"{who}_episode_returns"] = [value] * 3
+            v = row[f"{who}_return"]
+            # the learner's 5 episodes: its first 3 (MPC's goals) average 1 below its 5-episode mean
+            row[f"{who}_episode_returns"] = [v - 1, v - 1, v - 1, v + 1.5, v + 1.5] if who == "learner" else [v] * 3
         rows.append(row)
     runs.append_metrics(folder, rows)
     with open(os.path.join(folder, "config.json"), "w") as f:
@@ -81,10 +83,12 @@ def test_render_table_figures_and_summary(tmp_path):
     result = study.render(out, ["reacher", "pusher"], [0, 1])
     assert result["cells"] == result["finished"] == 6
     table = open(os.path.join(out, "table1.md")).read()
-    # Reacher linear: learner -42 ± 2 over 2 seeds, PETS -48 ± 2: within 16% holds
+    # Reacher linear: the learner on MPC's 3 goals -43 ± 2 over 2 seeds (-42 on all 5), PETS
+    # -48 ± 2: the ratio and the claim compare the same goals (0.90, not 0.88)
     row = next(line for line in table.splitlines() if line.startswith("| reacher | linear"))
-    assert "-42.0 ± 2.0 (2)" in row and "-48.0 ± 2.0 (2)" in row and "-60.0 ± 0.0 (2)" in row
-    assert "| holds (holds)" in row and "0.88 (0.79)" in row and "| 0.200 / 0.200 / 0.200 |" in row
+    assert "-43.0 ± 2.0 (2)" in row and "-48.0 ± 2.0 (2)" in row and "-60.0 ± 0.0 (2)" in row
+    assert "| holds (holds) | -42.0 ± 2.0 (2) |" in row and "0.90 (0.79)" in row
+    assert "| 0.200 / 0.200 / 0.200 |" in row
     pusher = next(line for line in table.splitlines() if line.startswith("| pusher | linear"))
     assert "does not hold" in pusher  # -90 vs -60 is 50% worse
     assert table.count("## Preset") == 1
@@ -93,14 +97,15 @@ def test_render_table_figures_and_summary(tmp_path):
     # the companion table: each cell's mean over its last 3 evaluations (iterations 2-4: value - 1)
     late = table[table.index("last 3 supervisor evaluations") :]
     late_row = next(line for line in late.splitlines() if line.startswith("| reacher | linear"))
-    assert "-43.0 ± 2.0 (2)" in late_row and "-49.0 ± 2.0 (2)" in late_row and "-61.0 ± 0.0 (2)" in late_row
-    assert late_row.endswith("| 0.88 | holds |")
+    assert "-44.0 ± 2.0 (2)" in late_row and "-49.0 ± 2.0 (2)" in late_row and "-61.0 ± 0.0 (2)" in late_row
+    assert late_row.endswith("| 0.90 | holds |")
     summary = json.load(open(os.path.join(out, "summary.json")))
     assert len(summary) == 6 and {c["cell"] for c in summary} >= {"reacher-pets-s1"}
     first = next(c for c in summary if c["cell"] == "reacher-fit-linear-s0")
     assert first["final"]["learner"]["return_mean"] == -40.0 and first["commit"] == "abcdef123456"
     assert first["regret_final"] == pytest.approx(2.0)
-    assert first["late_returns_last_3_evaluations"] == {"learner": -41.0, "supervisor": -61.0}
+    assert first["late_returns_last_3_evaluations"] == {"learner": -41.0, study.SAME_GOALS: -42.0, "supervisor": -61.0}
+    assert first[f"final_{study.SAME_GOALS}_return"] == -41.0
     for name in ("figure1.png", "figure2.png"):
         assert os.path.getsize(os.path.join(out, name)) > 10_000
     # the figures draw every task (each has its own configuration, so its own version key)
@@ -142,7 +147,7 @@ def test_ratio_and_claim_compare_matched_seeds_only(tmp_path):
     study.render(out, ["reacher"], [0, 1])
     row = next(line for line in open(os.path.join(out, "table1.md")) if line.startswith("| reacher | linear"))
     # the learner column averages both seeds; the ratio only seed 0, the one PETS has (same goals)
-    assert "-30.0 ± 10.0 (2)" in row and "| 0.80 [seed 0] (0.79) | holds [seed 0] (holds) |" in row
+    assert "-31.0 ± 10.0 (2)" in row and "| 0.82 [seed 0] (0.79) | holds [seed 0] (holds) |" in row
 
 
 def test_finished_cells_are_skipped_and_only_compact_files_copied(tmp_path):

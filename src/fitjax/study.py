@@ -47,7 +47,7 @@ import fitjax
 from fitjax import envs
 from fitjax.algorithms import evaluation
 from fitjax.algorithms.config import config_from_dict
-from fitjax.runs import read_metrics
+from fitjax.runs import read_metrics, return_on_first_episodes
 from fitjax.runs.plotting import robust_lower_limit
 from fitjax.supervisor.presets import PRESETS
 
@@ -62,6 +62,10 @@ LATE_EVALUATIONS = 3  # the companion table: mean of the last 3 supervisor evalu
 COMPACT_FILES = ("metrics.jsonl", "config.json", "versions.json", "summary.json", "evaluation.json", "regret.json")
 BASELINES_FILE = "baselines.json"
 DISTANCE_SUFFIX = "_final_distance"
+# The learner is evaluated on 5 goals, MPC (supervisor, PETS) on the first 3 of them: the table,
+# the ratio, the claim and the figures score the learner on those same 3 goals (its metrics rows
+# get this who-name in :func:`load_cell`); its 5-goal mean is shown beside.
+SAME_GOALS = "learner_same_goals"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -157,12 +161,17 @@ def load_cell(folder: str) -> dict | None:
     versions_path = os.path.join(folder, "versions.json")
     versions = _read_json(versions_path) if os.path.exists(versions_path) else {}
     regret_path = os.path.join(folder, "regret.json")
+    metrics = read_metrics(folder)
+    goals = saved["config"].get("eval_supervisor_episodes", 3)
+    for r in metrics:
+        if r.get("learner_episode_returns") is not None:
+            r[f"{SAME_GOALS}_return"] = return_on_first_episodes(r, "learner", goals)
     return {
         "name": os.path.basename(os.path.normpath(folder)),
         "config": saved["config"],
         "seed": saved["seed"],
         "summary": _read_json(os.path.join(folder, "summary.json")),
-        "metrics": read_metrics(folder),
+        "metrics": metrics,
         "regret": _read_json(regret_path) if os.path.exists(regret_path) else None,
         "version": version_key(saved["config"], versions),
         "algorithm": versions.get("fitjax-algorithm", "?"),
@@ -210,6 +219,9 @@ def _fmt(ms: tuple[float, float] | None, n: int | None = None) -> str:
 
 
 def _final(cell: dict, who: str, field: str = "return_mean") -> float | None:
+    if who == SAME_GOALS:  # derived from the metrics, not in summary.json
+        last = [r for r in cell["metrics"] if r.get("iteration") == cell["summary"].get("iterations")]
+        return last[-1].get(f"{SAME_GOALS}_return") if last and field == "return_mean" else None
     r = cell["summary"].get("final", {}).get(who)
     if not r or r.get("iteration") != cell["summary"].get("iterations"):
         return None  # only the evaluation after the last iteration counts as final
@@ -270,7 +282,8 @@ def table_rows(cells: list[dict]) -> list[dict]:
                     "commits": sorted({c["commit"][:8] for c in fit + pets}),
                     "fit_seeds": sorted(c["seed"] for c in fit),
                     "pets_seeds": sorted(c["seed"] for c in pets),
-                    "learner_return": _mean_std([_final(c, "learner") for c in fit]),
+                    "learner_return": _mean_std([_final(c, SAME_GOALS) for c in fit]),
+                    "learner_all_goals_return": _mean_std([_final(c, "learner") for c in fit]),
                     "supervisor_return": _mean_std([_final(c, "supervisor") for c in fit]),
                     "pets_return": _mean_std([_final(c, "pets") for c in pets]),
                     "learner_distance": _mean_std([_final(c, "learner", "final_distance_mean") for c in fit]),
@@ -281,13 +294,13 @@ def table_rows(cells: list[dict]) -> list[dict]:
                 # like with like: the ratio and the claim compare seeds both have (same goals)
                 matched = sorted(set(row["fit_seeds"]) & set(row["pets_seeds"]))
                 row["matched_seeds"] = matched
-                row["learner_matched"] = _mean_std([_final(c, "learner") for c in fit if c["seed"] in matched])
+                row["learner_matched"] = _mean_std([_final(c, SAME_GOALS) for c in fit if c["seed"] in matched])
                 row["pets_matched"] = _mean_std([_final(c, "pets") for c in pets if c["seed"] in matched])
                 row["late"] = {
-                    "learner": _mean_std([_late(c, "learner") for c in fit]),
+                    "learner": _mean_std([_late(c, SAME_GOALS) for c in fit]),
                     "supervisor": _mean_std([_late(c, "supervisor") for c in fit]),
                     "pets": _mean_std([_late(c, "pets") for c in pets]),
-                    "learner_matched": _mean_std([_late(c, "learner") for c in fit if c["seed"] in matched]),
+                    "learner_matched": _mean_std([_late(c, SAME_GOALS) for c in fit if c["seed"] in matched]),
                     "pets_matched": _mean_std([_late(c, "pets") for c in pets if c["seed"] in matched]),
                 }
                 rows.append(row)
@@ -316,11 +329,12 @@ def render_table(rows: list[dict], baselines: dict | None = None) -> str:
         "",
         "Mean ± std over seeds (seeds finished in brackets) of the evaluation after the last "
         "iteration (`fitjax.algorithms.evaluation`: the learner on 5 fixed episodes, the supervisor "
-        "and PETS's controller on the first 3 of them). Ratio: learner / PETS (returns are "
+        "and PETS's controller on the first 3 of them; *learner* is its mean on those same 3 "
+        "episodes, like for like, and *learner, 5 episodes* its mean on all 5). Ratio: learner / PETS (returns are "
         "negative: < 1 means the learner is better), over the seeds that have both a FIT and a PETS cell "
         "(named in brackets when not all of them: same seed, same goals). Within 16%: the learner's return is at "
         "most 16% worse than PETS's (the paper's claim). Final distance: to the goal at the end of "
-        "an episode (Pusher: the object's).",
+        "an episode (Pusher: the object's; the learner's over its 5 episodes).",
         "",
     ]
     zero = [
@@ -345,8 +359,8 @@ def render_table(rows: list[dict], baselines: dict | None = None) -> str:
             "",
             "| task | learner | config | paper: learner / supervisor / PETS | ours: learner | "
             "ours: supervisor | ours: PETS | learner / PETS (paper) | within 16% (paper) | "
-            "final distance m: learner / supervisor / PETS |",
-            "|---|---|---|---|---:|---:|---:|---:|---|---|",
+            "ours: learner, 5 episodes | final distance m: learner / supervisor / PETS |",
+            "|---|---|---|---|---:|---:|---:|---:|---|---:|---|",
         ]
         for r in vrows:
             paper = r["paper"]
@@ -361,7 +375,8 @@ def render_table(rows: list[dict], baselines: dict | None = None) -> str:
                 f"| {r['task']} | {r['learner'] or '—'} | {r['version']} | {paper_txt} | "
                 f"{_fmt(r['learner_return'], len(r['fit_seeds']))} | "
                 f"{_fmt(r['supervisor_return'], len(r['fit_seeds']))} | "
-                f"{_fmt(r['pets_return'], len(r['pets_seeds']))} | {ratio} | {claim} | {dist} |"
+                f"{_fmt(r['pets_return'], len(r['pets_seeds']))} | {ratio} | {claim} | "
+                f"{_fmt(r['learner_all_goals_return'], len(r['fit_seeds']))} | {dist} |"
             )
         lines += [
             "",
@@ -406,9 +421,10 @@ def study_summary(cells: list[dict]) -> list[dict]:
                 "iterations_completed": s.get("iterations_completed"),
                 "finished": s.get("finished"),
                 "final": s.get("final"),
+                f"final_{SAME_GOALS}_return": _final(c, SAME_GOALS) if c["config"]["algo"] == "fit" else None,
                 f"late_returns_last_{LATE_EVALUATIONS}_evaluations": {
                     who: _late(c, who)
-                    for who in (("pets",) if c["config"]["algo"] == "pets" else ("learner", "supervisor"))
+                    for who in (("pets",) if c["config"]["algo"] == "pets" else ("learner", SAME_GOALS, "supervisor"))
                 },
                 "train_seconds": s.get("train_seconds"),
                 "commit": c["commit"],
@@ -439,7 +455,7 @@ def _draw_curves(ax, cells: list[dict], task: str, learner: str, baseline: float
     ]
     pets = [c for c in cells if c["config"]["env"] == task and c["config"]["algo"] == "pets"]
     styles = (
-        ("learner_return", fit, "learner", "C0"),
+        (f"{SAME_GOALS}_return", fit, "learner", "C0"),
         ("supervisor_return", fit, "supervisor", "C1"),
         ("pets_return", pets, "PETS", "C2"),
     )

@@ -186,6 +186,18 @@ def final_evaluations(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     return out
 
 
+def return_on_first_episodes(row: dict[str, Any], who: str, episodes: int) -> float | None:
+    """``who``'s mean return over the first ``episodes`` evaluation episodes of a metrics row, or
+    None where it was not evaluated on that many. The learner is scored on ``eval_episodes``
+    goals and MPC on the first ``eval_supervisor_episodes`` of them: the learner's mean over
+    that prefix is its like-for-like number beside the supervisor's and PETS's."""
+    returns = row.get(f"{who}_episode_returns") or []
+    head = returns[:episodes]
+    if episodes < 1 or len(head) < episodes or any(x is None or not math.isfinite(x) for x in head):
+        return None
+    return float(sum(head) / episodes)
+
+
 def run_summary(config, seed: int, rows: list[dict[str, Any]], commit: str = "unknown") -> dict[str, Any]:
     """What a finished (or interrupted) run reached: its final evaluations, collection returns,
     wall-clock and the commit it ran at. Paths inside are never absolute."""

@@ -196,6 +196,13 @@ def child_env(fitjax_flags: bool = True, extra_xla_flags: Sequence[str] = (), **
     return env
 
 
+def write_json(path: str | None, obj: Any) -> None:
+    """Write a script's result as indented JSON where ``--out`` asked for it (None: nowhere)."""
+    if path:
+        with open(path, "w") as f:
+            json.dump(obj, f, indent=2)
+
+
 def emit_json(obj: dict) -> None:
     """Child side: print the result line that :func:`run_child` parses."""
     print(JSON_MARK + json.dumps(obj, default=float), flush=True)

@@ -11,7 +11,6 @@ the same planning keys; only the cost's goal differs.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -19,6 +18,7 @@ import time
 import jax
 import numpy as np
 
+import _common as C
 import fitjax
 from fitjax import envs, runs
 from fitjax.algorithms import evaluation
@@ -74,9 +74,7 @@ def main(argv=None) -> int:
             f"(episodes {', '.join(f'{x:.1f}' for x in r['mpc_episode_returns'])}), final "
             f"distance {r['mpc_final_distance']:.3f} m"
         )
-    if args.out:
-        with open(args.out, "w") as f:
-            json.dump(result, f, indent=2)
+    C.write_json(args.out, result)
     return 0
 
 

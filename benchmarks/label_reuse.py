@@ -24,6 +24,7 @@ import sys
 
 import numpy as np
 
+import _common as C
 import fitjax
 from fitjax import runs
 from fitjax.runs.checkpoint import CheckpointError
@@ -115,9 +116,7 @@ def main(argv=None) -> int:
                 f"  state distance^2 {lo:7.3f} .. {hi:7.3f}: label distance^2 mean "
                 f"{b['label_distance_sq_mean']:.2f}, median {b['label_distance_sq_median']:.2f}{share}"
             )
-    if args.out:
-        with open(args.out, "w") as f:
-            json.dump({"results": results}, f, indent=2)
+    C.write_json(args.out, {"results": results})
     return 0
 
 

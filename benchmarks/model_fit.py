@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
 import sys
 import time
@@ -154,9 +153,7 @@ def main(argv=None) -> int:
     except (ValueError, FileNotFoundError, CheckpointError) as err:
         print(f"model_fit: error: {err}", file=sys.stderr)
         return 2
-    if args.out:
-        with open(args.out, "w") as f:
-            json.dump(result, f, indent=2)
+    C.write_json(args.out, result)
     return 0
 
 

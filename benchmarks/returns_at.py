@@ -15,12 +15,12 @@ the run's 5 fixed evaluation episodes).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 
 import numpy as np
 
+import _common as C
 from fitjax.runs import read_metrics
 
 
@@ -77,9 +77,7 @@ def main(argv=None) -> int:
         a, b = (g["name"] for g in result["groups"][:2])
         verdict = "no worse than" if result["first_no_worse_than_second_minus_std"] else "worse than"
         print(f"{a} - {b} = {result['first_minus_second']:+.1f}: {verdict} one std below {b}")
-    if args.out:
-        with open(args.out, "w") as f:
-            json.dump(result, f, indent=2)
+    C.write_json(args.out, result)
     return 0
 
 

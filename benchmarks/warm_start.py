@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
 import sys
 import time
@@ -33,6 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+import _common as C
 import fitjax
 from fitjax import runs
 from fitjax.algorithms import evaluation
@@ -268,9 +268,7 @@ def main(argv=None) -> int:
         print(f"warm_start: error: {err}", file=sys.stderr)
         return 2
     result["load_average"] = os.getloadavg()
-    if args.out:
-        with open(args.out, "w") as f:
-            json.dump(result, f, indent=2)
+    C.write_json(args.out, result)
     return 0
 
 

@@ -427,3 +427,11 @@ def test_returns_at_groups_runs_at_one_iteration(tmp_path, capsys):
     assert not worse["first_no_worse_than_second_minus_std"]  # -60 < -45 - 5
     assert bench.main(["--iteration", "3", "new=" + ",".join(new)]) == 2
     assert "no 'learner_return' at iteration 3" in capsys.readouterr().err
+    # on the first 3 episodes only (MPC's goals): the per-episode returns, not the mean
+    rows = [{"iteration": 1, "learner_return": -30.0, "learner_episode_returns": [-40.0, -40.0, -40.0, -15.0, -15.0]}]
+    (tmp_path / "e0").mkdir()
+    runs.append_metrics(str(tmp_path / "e0"), rows)
+    assert bench.value_at(str(tmp_path / "e0"), 1, "learner_return", episodes=3) == -40.0
+    assert bench.compare([("e", [str(tmp_path / "e0")])], 1, "learner_return")["groups"][0]["mean"] == -30.0
+    assert bench.main(["--iteration", "1", "--episodes", "6", "e=" + str(tmp_path / "e0")]) == 2
+    assert "fewer than 6 episodes" in capsys.readouterr().err

@@ -63,6 +63,9 @@ def plot_returns(run_dirs: list[str], out_path: str, title: str | None = None) -
             pts = [(r["iteration"], r[key]) for r in rows if r.get(key) is not None]
             if pts:
                 xs, ys = zip(*pts)
+                episodes = next((len(r[e]) for r in rows if r.get(e := key.replace("_return", "_episode_returns"))), 0)
+                # the learner is scored on more episodes than MPC: say how many each curve averages
+                label_n = f"{label}, {episodes} episodes" if episodes else label
                 all_ys.extend(ys)
                 ax.plot(
                     xs,
@@ -71,7 +74,7 @@ def plot_returns(run_dirs: list[str], out_path: str, title: str | None = None) -
                     marker="." if len(xs) < 30 else None,
                     alpha=alpha,
                     lw=1.0 if alpha < 1 else 1.5,
-                    label=f"{label} ({name})" if len(run_dirs) > 1 else label,
+                    label=f"{label_n} ({name})" if len(run_dirs) > 1 else label_n,
                 )
                 drawn += 1
     for run in run_dirs:  # where a run was extended (docs/extending-runs.md)

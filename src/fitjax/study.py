@@ -455,7 +455,7 @@ def _draw_curves(ax, cells: list[dict], task: str, learner: str, baseline: float
     ]
     pets = [c for c in cells if c["config"]["env"] == task and c["config"]["algo"] == "pets"]
     styles = (
-        (f"{SAME_GOALS}_return", fit, "learner", "C0"),
+        (f"{SAME_GOALS}_return", fit, "learner, on MPC's episodes", "C0"),
         ("supervisor_return", fit, "supervisor", "C1"),
         ("pets_return", pets, "PETS", "C2"),
     )

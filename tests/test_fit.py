@@ -53,6 +53,7 @@ def test_step_compiles_once_and_fills_the_aggregate(short_env, fit_run):
     assert int(fit_run["s0"].transitions.size) == HORIZON  # the random start
     assert len(fit_run["traces"]) == 1
     assert [int(m["dataset_size"]) for m in history] == [HORIZON, 2 * HORIZON, 3 * HORIZON]
+    assert [int(m["label_cem_iterations"]) for m in history] == [fit_run["cfg"].planner.labels.iterations] * 3
     assert int(state.transitions.size) == 4 * HORIZON
     assert not bool(history[-1]["overflowed"]) and not bool(history[-1]["nonfinite"])
     # the history holds the learner that collected each iteration's states
@@ -252,6 +253,68 @@ def test_supervisor_rollouts_join_the_model_data_only(short_env):
         _config(algo="pets", supervisor_rollouts_every=2)
     with pytest.raises(ValueError, match="supervisor_rollouts_every must be >= 0"):
         _config(supervisor_rollouts_every=-1)
+
+
+def _labels_config(**planner):
+    """The smoke preset with one-iteration labels (the schedule's small budget) and ``planner``."""
+    cfg = _config(iterations=3)
+    base = dataclasses.replace(cfg.planner.cem, iterations=1)
+    return dataclasses.replace(cfg, planner=dataclasses.replace(cfg.planner, **{"label_cem": base, **planner}))
+
+
+def _run(cfg, env, iterations=3):
+    init, step = make_fit(cfg, env)
+    traces = []
+    step_jit = jax.jit(lambda state: (traces.append(1), step(state))[1])
+    state, rows = jax.jit(init)(jax.random.PRNGKey(0)), []
+    for _ in range(iterations):
+        state, metrics = step_jit(state)
+        rows.append(jax.device_get(metrics))
+    return state, rows, len(traces)
+
+
+def test_label_schedule_follows_the_label_learner_gap(short_env):
+    """``label_schedule_iterations``: the labels run the larger CEM budget until the
+    label-learner gap first falls below ``label_schedule_gap``, then the labels' own for good, in
+    one compiled step; always far equals labelling with that budget, and the regret's final
+    supervisor relabels S_N with the budget that labelled it (f_N == 0)."""
+    from fitjax.analysis.run_regret import compute_regret
+
+    def scheduled(gap):
+        return _labels_config(label_schedule_iterations=2, label_schedule_gap=gap)
+
+    budgets = lambda rows: [int(r["label_cem_iterations"]) for r in rows]
+    two = dataclasses.replace(_config().planner.cem, iterations=2)
+    reference, ref_rows, _ = _run(_labels_config(label_cem=two), short_env)
+    always_far, far_rows, traces = _run(scheduled(1e-9), short_env)
+    assert traces == 1 and budgets(far_rows) == [2, 2, 2] == budgets(ref_rows)
+    np.testing.assert_allclose(always_far.dagger.data["label"], reference.dagger.data["label"], atol=1e-5)
+    gaps = [float(r["label_learner_gap"]) for r in far_rows]
+    np.testing.assert_allclose(gaps, [r["label_learner_gap"] for r in ref_rows], rtol=1e-4)
+    assert float(always_far.label_gap) == pytest.approx(gaps[-1]) and bool(always_far.labelled_far)
+
+    # a threshold just above gap_1 (or gap_0, if that is not larger): the iteration after the
+    # first gap below it is the first near one, and the schedule stays near from then on
+    if gaps[0] > 1.02 * gaps[1]:
+        threshold, expected = 1.01 * gaps[1], [2, 2, 1]
+    else:
+        threshold, expected = 1.01 * gaps[0], [2, 1, 1]
+    switch, switch_rows, _ = _run(scheduled(threshold), short_env)
+    assert budgets(switch_rows) == expected and bool(switch.label_gap_was_small)
+    rows = slice(0, expected.count(2) * HORIZON)
+    np.testing.assert_allclose(switch.dagger.data["label"][rows], reference.dagger.data["label"][rows], atol=1e-5)
+    # psi_N relabels S_N with the budget that labelled it, far (always_far) or near (switch)
+    assert (
+        compute_regret(scheduled(1e-9), short_env, always_far, jax.random.PRNGKey(0))["supervisor_convergence"][-1] == 0
+    )
+    assert not bool(switch.labelled_far)  # ... and compute_regret reads that from the state
+
+    with pytest.raises(ValueError, match="label_schedule_iterations applies to FIT only"):
+        _config(algo="pets", planner=dataclasses.replace(_config().planner, label_schedule_iterations=2))
+    with pytest.raises(ValueError, match="label_schedule_iterations must be >= 0"):
+        dataclasses.replace(_config().planner, label_schedule_iterations=-1)
+    with pytest.raises(ValueError, match="label_schedule_gap must be > 0"):
+        dataclasses.replace(_config().planner, label_schedule_gap=0.0)
 
 
 def test_bad_configs_are_clear():

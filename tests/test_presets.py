@@ -1,5 +1,7 @@
 """Named presets: the original PETS / FIT-paper settings, and what the cpu preset changes."""
 
+import dataclasses
+
 import pytest
 
 from fitjax.algorithms.config import make_config
@@ -55,3 +57,13 @@ def test_pets_and_paper_presets_plan_exactly_like_pets_and_cpu_warm_starts(env):
     assert (cpu.labels.population, cpu.labels.elites) == (200, 20)
     assert (cpu.labels.alpha, cpu.labels.epsilon) == (cpu.cem.alpha, cpu.cem.epsilon)
     assert "warm-start variance x0.0625" in get_preset("cpu", env).describe()
+    assert not cpu.scheduled and cpu.labelling_while_far() is cpu and "label-learner gap" not in cpu_text(env)
+    scheduled = dataclasses.replace(cpu, label_schedule_iterations=3, label_schedule_gap=4.5)
+    assert scheduled.labelling_while_far().labels == dataclasses.replace(cpu.labels, iterations=3)
+    assert "(x 3 it until the label-learner gap is below 4.5)" in cpu_text(env, scheduled)
+
+
+def cpu_text(env, planner=None):
+    """The cpu preset's one-line description, with ``planner`` if given."""
+    preset = get_preset("cpu", env)
+    return (dataclasses.replace(preset, planner=planner) if planner else preset).describe()

@@ -74,6 +74,8 @@ class RunConfig:
             problems.append(
                 "supervisor_rollouts_every applies to FIT only (PETS's model data are all its own MPC episodes)"
             )
+        if self.planner.scheduled and self.algo != "fit":
+            problems.append("planner.label_schedule_iterations applies to FIT only (PETS labels no states)")
         for name in ("eval_every", "eval_supervisor_every"):
             if getattr(self, name) < 0:
                 problems.append(f"{name} must be >= 0, got {getattr(self, name)}")

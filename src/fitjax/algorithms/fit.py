@@ -8,7 +8,9 @@ evaluate theta_{i+1} and psi_{i+1} on the run's fixed evaluation episodes
 (:mod:`fitjax.algorithms.evaluation`). ``collection_return`` is the return of the rollout that
 collected S_i (theta_i, before its refit). With ``supervisor_rollouts_every = K`` (not the
 paper's method) psi_i also runs one MPC episode after iterations K, 2K, ..., added to its model
-data only (``supervisor_rollout_return``; ``docs/table1.md`` measures it on Pusher).
+data only (``supervisor_rollout_return``; ``docs/table1.md`` measures it on Pusher). With
+``planner.label_schedule_iterations`` the labels' CEM budget follows the measured label-learner
+gap (``label_cem_iterations`` says which budget labelled S_i).
 
 Every visited state is labelled with its own key, ``fold_in(label_key, row)`` for its row of
 the aggregate, so another supervisor (the final one, for the regret) can label the same state
@@ -20,8 +22,8 @@ Cost note: the evaluations (learner every ``eval_every`` iterations, supervisor 
 ``eval_supervisor_every``) and DAgger beta mixing use ``lax.cond``. Under ``vmap`` (over seeds,
 and over the parallel rollouts for beta mixing) a batched predicate turns ``cond`` into
 ``select``, so both branches run: vmapped seeds pay for the supervisor's MPC evaluation every
-iteration, and beta > 0 plans at every collection step. The results are the same; for cheap
-vmapped runs set ``eval_supervisor_every=0`` and evaluate with
+iteration, beta > 0 plans at every collection step, and a label schedule runs both budgets.
+The results are the same; for cheap vmapped runs set ``eval_supervisor_every=0`` and evaluate with
 :func:`fitjax.algorithms.evaluation.mpc_episodes` separately.
 """
 
@@ -48,6 +50,7 @@ from fitjax.supervisor import (
     supervisor_label_key,
 )
 from fitjax.supervisor.network import EnsembleState
+from fitjax.supervisor.planner import make_planner
 
 
 @struct.dataclass
@@ -64,6 +67,12 @@ class FitState:
     learner_history: Any  # theta_i stacked over iterations (the params that collected S_i)
     label_key: jax.Array  # constant: row r of the aggregate is labelled with fold_in(label_key, r)
     eval_key: jax.Array  # constant: the run's evaluation episodes (fitjax.algorithms.evaluation)
+    # the newest iteration's label-learner gap; whether it has ever been below
+    # planner.label_schedule_gap (from then on the label schedule's small budget); whether the
+    # newest S_i was labelled with the schedule's larger budget
+    label_gap: jax.Array
+    label_gap_was_small: jax.Array
+    labelled_far: jax.Array
 
 
 # fold_in constant of the supervisor's own training episodes (supervisor_rollouts_every), apart
@@ -85,6 +94,8 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
     ``step(state) -> (state, metrics)``; both pure, no I/O."""
     config.validate()
     sup: Supervisor = make_supervisor(env, config.ensemble, config.planner)
+    scheduled = config.planner.scheduled
+    far_planner = make_planner(env, config.planner.labelling_while_far()) if scheduled else sup.planner
     learner = make_learner(config.learner, env.observation_size, env.action_size, env.action_low, env.action_high)
     horizon, rollouts = env.horizon, config.rollouts_per_iteration
     per_iteration = horizon * rollouts
@@ -110,11 +121,18 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
             lambda: action,
         )
 
-    def label(model, learner_params, obs, keys):
+    def label(model, learner_params, obs, keys, far):
         """Labels ``[R, T, A]`` of trajectories ``obs[R, T, O]`` (the learner's clipped actions
-        there are the warm starts of ``label_start="learner"``)."""
+        there are the warm starts of ``label_start="learner"``); ``far``: with the label
+        schedule's budget for a large label-learner gap."""
         actions = jax.vmap(jax.vmap(lambda o: learner.act(learner_params, o, None)))(obs)
-        return sup.planner.label_trajectories(model, obs, actions, keys)
+        if not scheduled:
+            return sup.planner.label_trajectories(model, obs, actions, keys)
+        return jax.lax.cond(
+            far,
+            lambda: far_planner.label_trajectories(model, obs, actions, keys),
+            lambda: sup.planner.label_trajectories(model, obs, actions, keys),
+        )
 
     num_resets = max(
         config.eval_episodes if config.eval_every else 0,
@@ -145,6 +163,9 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
             learner_history=history,
             label_key=label_key,
             eval_key=eval_key,
+            label_gap=jnp.full((), jnp.nan, jnp.float32),
+            label_gap_was_small=jnp.zeros((), bool),
+            labelled_far=jnp.zeros((), bool),
         )
 
     def step(state: FitState) -> tuple[FitState, dict]:
@@ -167,14 +188,22 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
         # from MPC's shifted plan along the trajectory)
         states = _flat(traj.obs)
         rows = i * per_iteration + jnp.arange(per_iteration)
+        far = ~state.label_gap_was_small
         labels = _flat(
-            label(model, state.learner.params, traj.obs, row_keys(state.label_key, rows).reshape(rollouts, horizon, -1))
+            label(
+                model,
+                state.learner.params,
+                traj.obs,
+                row_keys(state.label_key, rows).reshape(rollouts, horizon, -1),
+                far,
+            )
         )
+        gap = jnp.mean(jnp.sum((labels - _flat(traj.actions)) ** 2, -1))
         dagger = buffer_add(state.dagger, {"obs": states, "label": labels, "first_label": labels})
         if config.refresh_labels:
             episodes = dagger_capacity // horizon
             keys = row_keys(state.label_key, jnp.arange(dagger_capacity)).reshape(episodes, horizon, -1)
-            refreshed = label(model, state.learner.params, dagger.data["obs"].reshape(episodes, horizon, -1), keys)
+            refreshed = label(model, state.learner.params, dagger.data["obs"].reshape(episodes, horizon, -1), keys, far)
             dagger = buffer_set(dagger, "label", _flat(refreshed))
         # 3. refit the learner on the aggregate
         learner_state, learner_metrics = learner.fit(state.learner, dagger, fit_key)
@@ -199,13 +228,19 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
             learner_history=history,
             label_key=state.label_key,
             eval_key=state.eval_key,
+            label_gap=gap,
+            label_gap_was_small=state.label_gap_was_small | (gap < config.planner.label_schedule_gap),
+            labelled_far=far & scheduled,
         )
         metrics = {
             "iteration": i + 1,
             "collection_return": traj.returns.mean(),
             **evals,
             **supervisor_rollout,
-            "label_learner_gap": jnp.mean(jnp.sum((labels - _flat(traj.actions)) ** 2, -1)),
+            "label_learner_gap": gap,
+            "label_cem_iterations": jnp.where(
+                far & scheduled, config.planner.label_schedule_iterations, config.planner.labels.iterations
+            ),
             "dataset_size": dagger.size,
             "model_size": transitions.size,
             "overflowed": dagger.overflowed | transitions.overflowed,

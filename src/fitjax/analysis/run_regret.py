@@ -41,7 +41,7 @@ from fitjax.analysis import regret
 from fitjax.learners import make_learner
 from fitjax.runs.checkpoint import CheckpointError
 from fitjax.supervisor import make_supervisor, row_keys
-from fitjax.supervisor.planner import learner_warm_starts
+from fitjax.supervisor.planner import learner_warm_starts, make_planner
 
 
 def _labels_at(planner, learner, model, obs, history, keys, cols, rollouts):
@@ -123,9 +123,11 @@ def compute_regret(cfg, env, state, key, states_per_iteration: int | None = None
     applied = lambda p, s: jnp.clip(learner.apply(p, s), low, high)
 
     final_model = sup.ensemble.dynamics_model(state.labeller)  # psi_N: it labelled S_N
+    # ... with the label budget S_N was labelled with (a label schedule's, when it was far)
+    planner = make_planner(env, cfg.planner.labelling_while_far()) if bool(state.labelled_far) else sup.planner
     keys = row_keys(state.label_key, jnp.arange(n * per_it)).reshape(n, per_it, -1)
     rollouts = cfg.rollouts_per_iteration
-    label = jax.jit(lambda m, x, h, k, c: _labels_at(sup.planner, learner, m, x, h, k, c, rollouts))
+    label = jax.jit(lambda m, x, h, k, c: _labels_at(planner, learner, m, x, h, k, c, rollouts))
     t0 = time.perf_counter()
     final_labels = jax.block_until_ready(label(final_model, iteration_obs, history, keys, cols))
     relabel_seconds = time.perf_counter() - t0

@@ -69,6 +69,13 @@ class PlannerConfig:
     label_start: str = "scratch"
     # CEM settings of the labels (None: ``cem``, the controller's).
     label_cem: CEMConfig | None = None
+    # A label budget driven by the label-learner gap (FIT only; 0 = off): the labels run
+    # ``label_schedule_iterations`` CEM iterations instead of ``labels.iterations`` until the
+    # gap (the mean over visited states of |label - learner's action|^2, in squared action
+    # units) first falls below ``label_schedule_gap``, then ``labels.iterations`` for the rest of
+    # the run. (docs/warm-start.md, "A label-budget schedule".)
+    label_schedule_iterations: int = 0
+    label_schedule_gap: float = 4.5
 
     def __post_init__(self):
         for name in ("horizon", "num_particles", "relabel_chunk"):
@@ -82,11 +89,32 @@ class PlannerConfig:
             raise ValueError(f"unknown label start {self.label_start!r}; choose from {', '.join(LABEL_STARTS)}")
         if not 0.0 < self.warm_start_variance <= 1.0:
             raise ValueError(f"PlannerConfig.warm_start_variance must be in (0, 1], got {self.warm_start_variance}")
+        if self.label_schedule_iterations < 0:
+            raise ValueError(
+                "PlannerConfig.label_schedule_iterations must be >= 0 (0: no schedule), "
+                f"got {self.label_schedule_iterations}"
+            )
+        if not self.label_schedule_gap > 0.0:
+            raise ValueError(f"PlannerConfig.label_schedule_gap must be > 0, got {self.label_schedule_gap}")
 
     @property
     def labels(self) -> CEMConfig:
         """The CEM settings the labels use."""
         return self.cem if self.label_cem is None else self.label_cem
+
+    @property
+    def scheduled(self) -> bool:
+        """Whether the labels' CEM iterations follow the label-learner gap."""
+        return self.label_schedule_iterations > 0
+
+    def labelling_while_far(self) -> PlannerConfig:
+        """These settings with the labels' CEM at ``label_schedule_iterations`` (the budget
+        while the label-learner gap is large); ``self`` when there is no schedule."""
+        if not self.scheduled:
+            return self
+        return dataclasses.replace(
+            self, label_cem=dataclasses.replace(self.labels, iterations=self.label_schedule_iterations)
+        )
 
 
 class Planner(NamedTuple):

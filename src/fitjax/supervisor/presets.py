@@ -65,6 +65,11 @@ class Preset:
                 if p.label_cem is not None
                 else ""
             )
+            + (
+                f" (x {p.label_schedule_iterations} it until the label-learner gap is below {p.label_schedule_gap:g})"
+                if p.scheduled
+                else ""
+            )
             + f"; {self.random_rollouts} random start rollout(s)"
         )
 

@@ -114,8 +114,15 @@ def time_to(c: dict, target: float) -> float | None:
 
 def machine(run_dir: str) -> dict:
     """A run's median training iteration (MPC evaluations out) and, where recorded (since
-    ``fitjax.runs.machine_load``), the load average beside it and the cores it had."""
+    ``fitjax.runs.machine_load``), the load average beside it, the cores it had and its CPU
+    (``versions.json``; None for runs from before it was recorded)."""
     rows = read_metrics(run_dir)
+    try:
+        with open(os.path.join(run_dir, "versions.json")) as f:
+            saved = json.load(f)
+    except (OSError, ValueError):
+        saved = {}
+    cpu = " / ".join(saved[k] for k in ("cpu_model", "cpu_features") if k in saved) or None
     evaluating = [any(r.get(k) is not None for k in EVALUATION_KEYS) for r in rows]
     plain = [float(r["seconds"]) for r, e in zip(rows, evaluating) if not e and r.get("seconds")]
     loads = [r["load_average"] for r in rows if r.get("load_average") is not None]
@@ -125,6 +132,7 @@ def machine(run_dir: str) -> dict:
         "load_average_median": float(np.median(loads)) if loads else None,
         "load_average_max": float(np.max(loads)) if loads else None,
         "cores": cores or None,
+        "cpu": cpu,
     }
 
 
@@ -178,7 +186,15 @@ def compare(fit_runs: list[str], pets_runs: list[str], with_evaluation: bool = F
         "pets_iteration_seconds": pets_it,
         "pets_over_fit_iteration": (pets_it / fit_it) if fit_it and pets_it else None,
         "machine": {os.path.relpath(r): m for r, m in machines.items()},
+        "same_cpu": same_cpu([m["cpu"] for m in machines.values()]),
     }
+
+
+def same_cpu(cpus: list[str | None]) -> bool | None:
+    """Whether every run had the same recorded CPU (None: some run did not record it)."""
+    if any(c is None for c in cpus):
+        return None
+    return len(set(cpus)) == 1
 
 
 # a study cell (``fitjax.study``), or a FIT variant's (``pusher-fit-mlp-s0-supervisor-rollouts-5``)
@@ -242,6 +258,8 @@ def pairs(results_dir: str, with_evaluation: bool = False, pets_dir: str | None 
                     "fit": r["machine"][os.path.relpath(fit)]["load_average_median"],
                     "pets": r["machine"][os.path.relpath(pets)]["load_average_median"],
                 },
+                "same_cpu": r["same_cpu"],
+                "evaluation_episodes": r["evaluation_episodes"],
             }
         )
     return out
@@ -264,12 +282,13 @@ def _time_ratio(fit_seconds: float | None, pets_seconds: float | None) -> str:
 
 def pairs_markdown(rows: list[dict], results_dir: str, pets_dir: str | None = None) -> str:
     """The pairs as a markdown table: iteration cost, training time and time to target."""
+    goals = "/".join(str(n) for n in sorted({p.get("evaluation_episodes", 3) for p in rows})) or "3"
     lines = [
         f"# FIT vs PETS in wall-clock, every Table 1 pair of `{results_dir}`"
         + (f" (PETS cells: `{pets_dir}`)" if pets_dir else ""),
         "",
         "One row per finished FIT cell and the PETS cell of the same task and seed (same goals; "
-        "the learner scored on PETS's 3 evaluation episodes, the first of its 5). "
+        f"the learner scored on PETS's {goals} evaluation episodes, the first of its own). "
         "Seconds are each run's own `metrics.jsonl` with the periodic MPC evaluations taken out "
         "(`benchmarks/wallclock.py`); the cells ran one core each, beside whatever the other core "
         "ran, so the two runs of a pair did not always run side by side: read the ratios as "
@@ -299,6 +318,15 @@ def pairs_markdown(rows: list[dict], results_dir: str, pets_dir: str | None = No
             "",
             f"PETS / FIT iteration over {len(ratios)} pairs: mean {np.mean(ratios):.2f}×, min "
             f"{min(ratios):.2f}×. Time to target within a third of PETS's: {met} of {len(rows)} pairs.",
+        ]
+    differ = [p for p in rows if p.get("same_cpu") is False]
+    unknown = [p for p in rows if p.get("same_cpu") is None]
+    if differ:
+        lines += ["", f"**{len(differ)} pair(s) ran on different CPUs** (`versions.json`): their times do not compare."]
+    if unknown:
+        lines += [
+            "",
+            f"{len(unknown)} pair(s) ran before the CPU was recorded: whether both ran on one CPU is unknown.",
         ]
     return "\n".join(lines) + "\n"
 

@@ -185,6 +185,7 @@ def test_wallclock_time_to_target_from_run_folders(tmp_path):
         "load_average_median": 2.0,
         "load_average_max": 3.0,
         "cores": [1],
+        "cpu": None,  # no versions.json: not recorded
     }
     assert wallclock.main(["--fit", *fit, "--pets", *pets, "--out", str(tmp_path / "out")]) == 0
     assert (tmp_path / "out" / "wallclock.png").exists()
@@ -199,6 +200,12 @@ def test_wallclock_time_to_target_from_run_folders(tmp_path):
         for s, e, t in [(1, None, None), (11, None, -9.0), (1, None, None), (2, None, None), (31, -5.0, -9.0)]
     ]
     np.testing.assert_allclose(wallclock.training_seconds(rows), [1, 11, 1, 2, 11])
+    # ... and one labelled with a label schedule's larger budget, by its like too
+    rows = [
+        {"seconds": s, "supervisor_return": e, "label_cem_iterations": k}
+        for s, e, k in [(3, None, 3), (3.2, None, 3), (30, -5.0, 3), (1, None, 1), (30, -5.0, 1), (1.2, None, 1)]
+    ]
+    np.testing.assert_allclose(wallclock.training_seconds(rows), [3, 3.2, 3.1, 1, 1.1, 1.2])
     slow = run("fit_eval", "learner_return", [-60, -50], [1, 20])
     with open(os.path.join(slow, "metrics.jsonl")) as f:
         lines = f.read().replace('"seconds": 20', '"seconds": 20, "supervisor_return": -40.0')
@@ -241,7 +248,18 @@ def test_wallclock_pairs_every_fit_cell_with_the_pets_cell_of_its_seed(tmp_path)
     assert wallclock.main(["--pairs", str(table), "--out", str(tmp_path / "out")]) == 0
     md = (tmp_path / "out" / "pairs.md").read_text()
     assert "| reacher | linear | 0 | 1.0 / 4.0 | 4.00× |" in md and "PETS never (FIT wins)" in md
-    assert "1 of 1 pairs" in md
+    assert "1 of 1 pairs" in md and "PETS's 3 evaluation episodes" in md
+    assert r["same_cpu"] is None and "before the CPU was recorded" in md
+    # runs record their CPU (versions.json); a pair from two CPUs is flagged
+    for name, cpu in (("reacher-fit-linear-s0", "Xeon A"), ("reacher-pets-s0", "Xeon B")):
+        (table / name / "versions.json").write_text(json.dumps({"cpu_model": cpu, "cpu_features": "avx2"}))
+    (r,) = wallclock.pairs(str(table))
+    assert r["same_cpu"] is False
+    assert "**1 pair(s) ran on different CPUs**" in wallclock.pairs_markdown([r], str(table))
+    (table / "reacher-pets-s0" / "versions.json").write_text(
+        json.dumps({"cpu_model": "Xeon A", "cpu_features": "avx2"})
+    )
+    assert wallclock.pairs(str(table))[0]["same_cpu"] is True
     assert wallclock.main(["--pairs", str(tmp_path / "nowhere")]) == 2
     # a FIT variant's cells against the main study's PETS cells
     variant = tmp_path / "variant"
@@ -385,6 +403,7 @@ def test_label_reuse_matches_each_state_to_its_nearest_earlier_state(tmp_path, c
     assert "label_reuse: error" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # ~110 s on one core (a training run, then refits): CI's 20-minute budget
 def test_model_fit_refits_an_earlier_checkpoint_with_fewer_steps(tmp_path, capsys):
     bench = _import_bench("model_fit")
     from fitjax import cli

@@ -125,13 +125,14 @@ def test_resume_without_run_or_checkpoint(tmp_path, capsys):
     assert "holds no run" in capsys.readouterr().err
     # a run stopped before its first checkpoint resumes by starting over (the study relies on it)
     out = str(tmp_path / "early")
-    args = SMALL + ["--iterations", "2", "--checkpoint-every", "5", "--no-plot", "--out", out]
+    # 4 iterations: the step of the other runs here (the persistent compilation cache has it)
+    args = SMALL + ["--iterations", "4", "--checkpoint-every", "5", "--no-plot", "--out", out]
     assert cli.main(args + ["--stop-after", "1"]) == 0
     shutil.rmtree(os.path.join(out, runs.CHECKPOINT_DIR))  # as if killed before its checkpoint
     runs.append_metrics(out, [{"iteration": 9, "learner_return": 0.0}])  # stale rows are dropped
     assert cli.main(args + ["--resume"]) == 0
     assert "no checkpoint yet; starting it from iteration 0" in capsys.readouterr().err
-    assert [r["iteration"] for r in runs.read_metrics(out)] == [1, 2]
+    assert [r["iteration"] for r in runs.read_metrics(out)] == [1, 2, 3, 4]
 
 
 def test_a_resume_is_recorded_and_never_mixes_algorithm_versions(tmp_path):
@@ -312,6 +313,27 @@ def _git(cwd, *argv):
     return subprocess.run(
         ["git", "-c", "user.name=t", "-c", "user.email=t@t", *argv], cwd=cwd, check=True, capture_output=True, text=True
     ).stdout.strip()
+
+
+def test_versions_record_the_cpu(tmp_path):
+    """Wall-clock from two CPUs does not compare: every run records its CPU model and the
+    features XLA/oneDNN can use, from /proc/cpuinfo (unknown where there is none)."""
+    from fitjax.runs.folder import cpu_identity
+
+    info = tmp_path / "cpuinfo"
+    info.write_text(
+        "processor\t: 0\nmodel name\t: Intel(R) Xeon(R) Processor @ 2.60GHz\n"
+        "flags\t\t: fpu avx2 avx512f amx_tile amx_bf16\n"
+        "\nprocessor\t: 1\nmodel name\t: other\nflags\t\t: fpu\n"
+    )
+    assert cpu_identity(str(info)) == {
+        "cpu_model": "Intel(R) Xeon(R) Processor @ 2.60GHz",
+        "cpu_features": "avx2 avx512f amx_tile amx_bf16",
+    }
+    info.write_text("model name\t: Old\nflags\t\t: fpu sse2\n")
+    assert cpu_identity(str(info))["cpu_features"].startswith("none of avx2")
+    assert cpu_identity(str(tmp_path / "missing")) == {"cpu_model": "unknown", "cpu_features": "unknown"}
+    assert {"cpu_model", "cpu_features"} <= set(runs.versions())
 
 
 def test_versions_record_the_git_commit_and_never_fail(tmp_path, monkeypatch):

@@ -10,16 +10,19 @@ from fitjax import envs
 from fitjax.algorithms.config import make_config
 from fitjax.algorithms.fit import make_fit
 from fitjax.algorithms.pets import make_pets
+from toy_env import PointMass
 
 HORIZON = 16
 
-# The FIT machinery is env-agnostic; Cartpole (4-D obs, 1-D action) compiles several times
-# faster than Reacher, so the mechanics are tested on it and learning is tested on Reacher.
+# The FIT machinery is env-agnostic: its mechanics are tested on a 2-D point mass
+# (tests/toy_env.py), which compiles in a fraction of an MJX task's time, with the smoke
+# supervisor; FIT on MJX is tested end to end by the CLI tests (Cartpole) and the learning test
+# below (Reacher).
 
 
 @pytest.fixture(scope="module")
 def short_env():
-    return envs.make("cartpole", horizon=HORIZON)
+    return PointMass(horizon=HORIZON)
 
 
 def _config(**kw):

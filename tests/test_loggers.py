@@ -198,15 +198,16 @@ def test_wandb_logger_runs_offline(tmp_path, monkeypatch):
 def test_train_logs_every_iteration_to_tensorboard(tmp_path):
     pytest.importorskip("tensorboardX")
     out = str(tmp_path / "run")
-    assert cli.main(SMALL + ["--iterations", "2", "--out", out, "--logger", "tensorboard"]) == 0
+    # 4 iterations: the step test_cli's runs compile (the persistent compilation cache has it)
+    assert cli.main(SMALL + ["--iterations", "4", "--out", out, "--logger", "tensorboard"]) == 0
     rows = runs.read_metrics(out)
     scalars = _scalars(out)
-    assert len(rows) == 2
+    assert len(rows) == 4
     for row in rows:  # every finite number of every metrics.jsonl row, at its iteration
         for key, value in row.items():
             if isinstance(value, (int, float)) and math.isfinite(value):
                 assert scalars[key][row["iteration"]] == pytest.approx(float(value)), key
-    assert sorted(scalars["seconds"]) == [1, 2] and scalars["learner_return"]
+    assert sorted(scalars["seconds"]) == [1, 2, 3, 4] and scalars["learner_return"]
     assert any(v.tag == "returns" for _, e in _events(out) for v in e.summary.value)
     texts = [v for _, e in _events(out) for v in e.summary.value if v.tag.startswith("config")]
     with open(os.path.join(out, runs.CONFIG_FILE)) as f:

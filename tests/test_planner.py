@@ -198,6 +198,7 @@ def reacher():
     return envs.make("reacher", horizon=40)
 
 
+@pytest.mark.slow  # ~90 s on one core (two Reacher MJX programs): CI's 20-minute budget
 def test_perfect_model_matches_env_step(reacher):
     model = perfect_model(reacher)
 

@@ -1,4 +1,5 @@
-"""A 2-D point mass with the env interface the planner needs (shared by planner and sharding tests)."""
+"""A 2-D point mass with the env interface the planner and FIT need (planner, sharding and FIT
+tests: it compiles in a fraction of an MJX task's time)."""
 
 import jax
 import jax.numpy as jnp
@@ -34,3 +35,12 @@ class PointMass:
     def step(self, state, action):
         nxt = state.obs + 0.1 * action
         return ToyState(obs=nxt, reward=-self.cost(state.obs, action, nxt))
+
+    # what FIT's supervisor and evaluation need beyond the planner's interface
+    success_radius = 0.05
+
+    def model_input(self, obs):
+        return obs
+
+    def goal_distance(self, obs):
+        return jnp.linalg.norm(obs, axis=-1)

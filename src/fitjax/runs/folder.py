@@ -52,6 +52,31 @@ def git_state(directory: str | None = None) -> dict[str, str]:
     return {"fitjax-commit": commit, "fitjax-tree": tree}
 
 
+# CPU features that change what XLA:CPU and oneDNN can use (wall-clock differs across them)
+CPU_FEATURES = ("avx2", "avx512f", "avx512_bf16", "amx_tile", "amx_bf16")
+
+
+def cpu_identity(cpuinfo: str = "/proc/cpuinfo") -> dict[str, str]:
+    """``cpu_model`` and ``cpu_features`` (those of :data:`CPU_FEATURES` it has) of this
+    machine, from ``cpuinfo`` (Linux); ``unknown`` elsewhere. Timings taken on two CPUs are
+    not comparable: ``benchmarks/wallclock.py`` says when a pair ran on different ones."""
+    try:
+        with open(cpuinfo) as f:
+            text = f.read()
+    except OSError:
+        return {"cpu_model": "unknown", "cpu_features": "unknown"}
+    fields = {}
+    for line in text.splitlines():
+        name, sep, value = line.partition(":")
+        if sep and name.strip() not in fields:
+            fields[name.strip()] = value.strip()
+    flags = set(fields.get("flags", "").split())
+    return {
+        "cpu_model": fields.get("model name", "unknown"),
+        "cpu_features": " ".join(f for f in CPU_FEATURES if f in flags) or "none of " + " ".join(CPU_FEATURES),
+    }
+
+
 def versions() -> dict[str, str]:
     """Versions of the packages and machine a run used, and the git commit of fitjax's
     source (see :func:`git_state`)."""
@@ -62,6 +87,7 @@ def versions() -> dict[str, str]:
         "machine": platform.machine(),
         "processor": platform.processor() or platform.machine(),
         "cpus": str(os.cpu_count()),
+        **cpu_identity(),
     }
     for pkg in ("fitjax", "jax", "jaxlib", "mujoco", "mujoco-mjx", "flax", "optax", "orbax-checkpoint", "numpy"):
         try:

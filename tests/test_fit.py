@@ -294,7 +294,7 @@ def test_label_schedule_follows_the_label_learner_gap(short_env):
     np.testing.assert_allclose(always_far.dagger.data["label"], reference.dagger.data["label"], atol=1e-5)
     gaps = [float(r["label_learner_gap"]) for r in far_rows]
     np.testing.assert_allclose(gaps, [r["label_learner_gap"] for r in ref_rows], rtol=1e-4)
-    assert float(always_far.label_gap) == pytest.approx(gaps[-1]) and bool(always_far.labelled_far)
+    assert bool(always_far.labelled_far) and not bool(always_far.label_gap_was_small)
 
     # a threshold just above gap_1 (or gap_0, if that is not larger): the iteration after the
     # first gap below it is the first near one, and the schedule stays near from then on

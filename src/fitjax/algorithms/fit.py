@@ -67,10 +67,8 @@ class FitState:
     learner_history: Any  # theta_i stacked over iterations (the params that collected S_i)
     label_key: jax.Array  # constant: row r of the aggregate is labelled with fold_in(label_key, r)
     eval_key: jax.Array  # constant: the run's evaluation episodes (fitjax.algorithms.evaluation)
-    # the newest iteration's label-learner gap; whether it has ever been below
-    # planner.label_schedule_gap (from then on the label schedule's small budget); whether the
-    # newest S_i was labelled with the schedule's larger budget
-    label_gap: jax.Array
+    # whether the label-learner gap has ever been below planner.label_schedule_gap (from then on
+    # the label schedule's small budget); whether the newest S_i was labelled with its larger one
     label_gap_was_small: jax.Array
     labelled_far: jax.Array
 
@@ -163,7 +161,6 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
             learner_history=history,
             label_key=label_key,
             eval_key=eval_key,
-            label_gap=jnp.full((), jnp.nan, jnp.float32),
             label_gap_was_small=jnp.zeros((), bool),
             labelled_far=jnp.zeros((), bool),
         )
@@ -228,7 +225,6 @@ def make_fit(config: RunConfig, env) -> tuple[Callable, Callable]:
             learner_history=history,
             label_key=state.label_key,
             eval_key=state.eval_key,
-            label_gap=gap,
             label_gap_was_small=state.label_gap_was_small | (gap < config.planner.label_schedule_gap),
             labelled_far=far & scheduled,
         )

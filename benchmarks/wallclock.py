@@ -21,7 +21,10 @@ The target is the higher of PETS's final return and FIT's final return (means ov
 "time to target" is the first evaluation at or above it (seconds), and the ratio FIT / PETS is
 the issue's measure (PETS that never reaches the target: no ratio, FIT wins outright); the
 same for "within 5% / 16% of the target" (the paper's claim is "within 16% of PETS").
-Also each run's median training iteration (the ratio PETS / FIT is the issue's "a FIT
+"Iterations to target" are the iterations of those evaluations: time = iterations x cost per
+iteration, so the goal needs PETS / FIT iteration cost >= 3 x FIT's iterations / PETS's
+(``iteration_ratio_needed``; PETS is evaluated every k-th iteration, so its count is an upper
+bound at that resolution). Also each run's median training iteration (the ratio PETS / FIT is the issue's "a FIT
 iteration >= 3x cheaper") and, where the run recorded them, the load average beside it and
 its cores. Writes ``wallclock.png`` and ``wallclock.json`` into ``--out``.
 """
@@ -107,9 +110,19 @@ def mean_curve(runs: list[str], key: str, with_evaluation: bool = False, episode
     }
 
 
-def time_to(c: dict, target: float) -> float | None:
+def time_to(c: dict, target: float, at: str = "seconds") -> float | None:
+    """The seconds (or, with ``at="iterations"``, the iteration) of the first evaluation at or
+    above ``target``; None if there is none."""
     hit = np.nonzero(np.asarray(c["return"]) >= target)[0]
-    return float(np.asarray(c["seconds"])[hit[0]]) if hit.size else None
+    return float(np.asarray(c[at])[hit[0]]) if hit.size else None
+
+
+def iteration_ratio_needed(fit_iterations: float | None, pets_iterations: float | None) -> float | None:
+    """The PETS / FIT iteration cost at which FIT's ``fit_iterations`` would take a third of
+    PETS's ``pets_iterations`` (time = iterations x cost per iteration): goal 2 in iterations."""
+    if fit_iterations is None or pets_iterations is None:
+        return None
+    return 3.0 * fit_iterations / pets_iterations
 
 
 def machine(run_dir: str) -> dict:
@@ -151,6 +164,7 @@ def compare(fit_runs: list[str], pets_runs: list[str], with_evaluation: bool = F
     pets = mean_curve(pets_runs, "pets_return", with_evaluation)
     target = max(float(fit["return"][-1]), float(pets["return"][-1]))
     t_fit, t_pets = time_to(fit, target), time_to(pets, target)
+    n_fit, n_pets = time_to(fit, target, "iterations"), time_to(pets, target, "iterations")
     near = {}
     for tol in TOLERANCES:  # "within x% of the target", as the paper's "within 16% of PETS"
         level = target - tol * abs(target)
@@ -160,6 +174,8 @@ def compare(fit_runs: list[str], pets_runs: list[str], with_evaluation: bool = F
             "fit_seconds": a,
             "pets_seconds": b,
             "fit_over_pets": (a / b) if a and b else None,
+            "fit_iterations": time_to(fit, level, "iterations"),
+            "pets_iterations": time_to(pets, level, "iterations"),
         }
     machines = {r: machine(r) for r in (*fit_runs, *pets_runs)}
     per_iteration = {
@@ -179,6 +195,9 @@ def compare(fit_runs: list[str], pets_runs: list[str], with_evaluation: bool = F
         "fit_seconds_to_target": t_fit,
         "pets_seconds_to_target": t_pets,
         "fit_over_pets_time_to_target": (t_fit / t_pets) if t_fit and t_pets else None,
+        "fit_iterations_to_target": n_fit,
+        "pets_iterations_to_target": n_pets,
+        "iteration_ratio_needed": iteration_ratio_needed(n_fit, n_pets),
         "fit_total_seconds": float(fit["seconds"][-1]),
         "pets_total_seconds": float(pets["seconds"][-1]),
         "within": near,
@@ -250,8 +269,15 @@ def pairs(results_dir: str, with_evaluation: bool = False, pets_dir: str | None 
                 "pets_seconds_to_target": r["pets_seconds_to_target"],
                 "fit_over_pets_time_to_target": r["fit_over_pets_time_to_target"],
                 "meets_time_goal": meets_time_goal(r["fit_seconds_to_target"], r["pets_seconds_to_target"]),
+                "fit_iterations_to_target": r["fit_iterations_to_target"],
+                "pets_iterations_to_target": r["pets_iterations_to_target"],
+                "iteration_ratio_needed": r["iteration_ratio_needed"],
+                "pets_evaluated_every": evaluated_every(r["pets"]["iterations"]),
                 "within": {
-                    tol: {k: w[k] for k in ("fit_seconds", "pets_seconds", "fit_over_pets")}
+                    tol: {
+                        k: w[k]
+                        for k in ("fit_seconds", "pets_seconds", "fit_over_pets", "fit_iterations", "pets_iterations")
+                    }
                     for tol, w in r["within"].items()
                 },
                 "load_average_median": {
@@ -263,6 +289,11 @@ def pairs(results_dir: str, with_evaluation: bool = False, pets_dir: str | None 
             }
         )
     return out
+
+
+def evaluated_every(iterations: list) -> int | None:
+    """The spacing of a run's evaluations (the first gap; None with fewer than two)."""
+    return int(iterations[1] - iterations[0]) if len(iterations) > 1 else None
 
 
 def meets_time_goal(fit_seconds: float | None, pets_seconds: float | None, share: float = 1 / 3) -> bool:
@@ -280,6 +311,13 @@ def _time_ratio(fit_seconds: float | None, pets_seconds: float | None) -> str:
     return f"{fit_seconds / pets_seconds:.2f}"
 
 
+def _iterations(p: dict) -> str:
+    fit, pets = p.get("fit_iterations_to_target"), p.get("pets_iterations_to_target")
+    every = f" (every {p['pets_evaluated_every']})" if p.get("pets_evaluated_every") else ""
+    show = lambda n: "never" if n is None else f"{n:.0f}"  # noqa: E731
+    return f"{show(fit)} / {show(pets)}{every}"
+
+
 def pairs_markdown(rows: list[dict], results_dir: str, pets_dir: str | None = None) -> str:
     """The pairs as a markdown table: iteration cost, training time and time to target."""
     goals = "/".join(str(n) for n in sorted({p.get("evaluation_episodes", 3) for p in rows})) or "3"
@@ -293,11 +331,16 @@ def pairs_markdown(rows: list[dict], results_dir: str, pets_dir: str | None = No
         "(`benchmarks/wallclock.py`); the cells ran one core each, beside whatever the other core "
         "ran, so the two runs of a pair did not always run side by side: read the ratios as "
         "indicative. Target: the higher of the two final returns; time to target FIT / PETS is the "
-        "issue's measure (goal ≤ 0.33), also for within 5% and 16% of the target.",
+        "issue's measure (goal ≤ 0.33), also for within 5% and 16% of the target. Iterations to "
+        "target: the first evaluated iteration at or above it (PETS is evaluated every k-th "
+        "iteration, so its count is an upper bound at that resolution); time = iterations × cost per "
+        "iteration, so the goal needs a PETS / FIT iteration cost of at least 3 × FIT's iterations / "
+        "PETS's (the last column, against the measured one).",
         "",
         "| task | learner | seed | iteration s: FIT / PETS | PETS / FIT iteration | training min: FIT / PETS "
-        "| final: learner / PETS | time to target FIT / PETS | within 5% | within 16% |",
-        "|---|---|---:|---|---:|---|---|---:|---:|---:|",
+        "| final: learner / PETS | time to target FIT / PETS | within 5% | within 16% "
+        "| iterations to target: FIT / PETS (every k) | PETS / FIT iteration the goal needs |",
+        "|---|---|---:|---|---:|---|---|---:|---:|---:|---|---:|",
     ]
     for p in rows:
         within = {k: _time_ratio(w["fit_seconds"], w["pets_seconds"]) for k, w in p["within"].items()}
@@ -307,7 +350,8 @@ def pairs_markdown(rows: list[dict], results_dir: str, pets_dir: str | None = No
             f"{p['fit_total_seconds'] / 60:.1f} / {p['pets_total_seconds'] / 60:.1f} | "
             f"{p['fit_final_return']:.1f} / {p['pets_final_return']:.1f} | "
             f"{_time_ratio(p['fit_seconds_to_target'], p['pets_seconds_to_target'])} | {within.get('0.05', '—')} | "
-            f"{within.get('0.16', '—')} |"
+            f"{within.get('0.16', '—')} | {_iterations(p)} | "
+            + (f"{p['iteration_ratio_needed']:.1f}× |" if p.get("iteration_ratio_needed") else "— |")
         )
     if not rows:
         lines.append("No finished FIT / PETS pair yet.")
@@ -331,7 +375,8 @@ def pairs_markdown(rows: list[dict], results_dir: str, pets_dir: str | None = No
     return "\n".join(lines) + "\n"
 
 
-def plot(result: dict, path: str, title: str) -> None:
+def plot(result: dict, path: str, title: str, x: str = "seconds") -> None:
+    """Return against training wall-clock (``x="seconds"``) or against iterations."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -340,7 +385,7 @@ def plot(result: dict, path: str, title: str) -> None:
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     for name, label, style in (("fit", "FIT learner", "-"), ("pets", "PETS", ":")):
         c = result[name]
-        s, r, sd = (np.asarray(c[k]) / (60 if k == "seconds" else 1) for k in ("seconds", "return", "return_std"))
+        s, r, sd = (np.asarray(c[k]) / (60 if k == "seconds" else 1) for k in (x, "return", "return_std"))
         ax.plot(s, r, style, marker=".", label=f"{label} ({c['runs']} run{'s' * (c['runs'] > 1)})")
         if c["runs"] > 1:
             ax.fill_between(s, r - sd, r + sd, alpha=0.2)
@@ -349,7 +394,7 @@ def plot(result: dict, path: str, title: str) -> None:
     lo = np.percentile(everything, 5)
     ax.set_ylim(min(lo, result["target_return"]) - 10, max(everything.max(), result["target_return"]) + 5)
     counted = "evaluation included" if result.get("evaluation_seconds") == "included" else "MPC evaluation excluded"
-    ax.set_xlabel(f"training wall-clock (minutes, this machine; {counted})")
+    ax.set_xlabel(f"training wall-clock (minutes, this machine; {counted})" if x == "seconds" else "iteration")
     ax.set_ylabel("return (fixed evaluation episodes)")
     ax.set_title(title, fontsize=10)
     ax.legend(fontsize=8)
@@ -372,6 +417,9 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=os.path.join("benchmarks", "results", "wallclock"))
     p.add_argument("--title", default="FIT learner vs PETS: return against training wall-clock")
     p.add_argument("--with-evaluation", action="store_true", help="count the periodic MPC evaluations too")
+    p.add_argument(
+        "--x", choices=("seconds", "iterations"), default="seconds", help="the figure's axis (default: seconds)"
+    )
     args = p.parse_args(argv)
     if args.pairs:
         if args.fit or args.pets:
@@ -403,7 +451,7 @@ def main(argv=None) -> int:
         return 0
     with open(os.path.join(args.out, "wallclock.json"), "w") as f:
         json.dump(result, f, indent=2)
-    plot(result, os.path.join(args.out, "wallclock.png"), args.title)
+    plot(result, os.path.join(args.out, "wallclock.png"), args.title, args.x)
     ratio = result["fit_over_pets_time_to_target"]
     if result["pets_over_fit_iteration"] is not None:
         print(
@@ -413,6 +461,14 @@ def main(argv=None) -> int:
     print(
         f"target {result['target_return']:.1f}: FIT {result['fit_seconds_to_target']} s, PETS "
         f"{result['pets_seconds_to_target']} s" + (f", FIT / PETS = {ratio:.2f}" if ratio is not None else "")
+    )
+    print(
+        f"iterations to target: FIT {result['fit_iterations_to_target']}, PETS {result['pets_iterations_to_target']}"
+        + (
+            f" (the goal needs PETS / FIT iteration >= {result['iteration_ratio_needed']:.1f})"
+            if result["iteration_ratio_needed"]
+            else ""
+        )
     )
     for tol, w in result["within"].items():
         print(

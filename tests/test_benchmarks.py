@@ -175,6 +175,8 @@ def test_wallclock_time_to_target_from_run_folders(tmp_path):
     assert result["fit_seconds_to_target"] == 3.0
     assert result["pets_seconds_to_target"] is None  # PETS never reaches it
     assert result["fit_over_pets_time_to_target"] is None
+    assert result["fit_iterations_to_target"] == 3.0 and result["pets_iterations_to_target"] is None
+    assert (result["within"]["0.16"]["fit_iterations"], result["within"]["0.16"]["pets_iterations"]) == (3.0, 4.0)
     assert result["pets_over_fit_iteration"] == 5.0  # median training iteration 5 s vs 1 s
     assert result["machine"][os.path.relpath(pets[0])]["load_average_median"] is None  # not recorded
     loaded = tmp_path / "loaded"
@@ -189,6 +191,8 @@ def test_wallclock_time_to_target_from_run_folders(tmp_path):
     }
     assert wallclock.main(["--fit", *fit, "--pets", *pets, "--out", str(tmp_path / "out")]) == 0
     assert (tmp_path / "out" / "wallclock.png").exists()
+    assert wallclock.main(["--fit", *fit, "--pets", *pets, "--out", str(tmp_path / "by_it"), "--x", "iterations"]) == 0
+    assert (tmp_path / "by_it" / "wallclock.png").exists()
     assert wallclock.main(["--fit", str(tmp_path / "missing"), "--pets", *pets]) == 2
     # the MPC evaluations inside an iteration are measurement: taken out unless asked for
     rows = [{"seconds": s, "supervisor_return": (-50.0 if i == 2 else None)} for i, s in enumerate([1, 2, 30, 2, 1])]
@@ -242,13 +246,25 @@ def test_wallclock_pairs_every_fit_cell_with_the_pets_cell_of_its_seed(tmp_path)
     (r,) = rows
     assert r["target_return"] == -45.0 and r["pets_over_fit_iteration"] == 4.0
     assert r["fit_seconds_to_target"] == 3.0 and r["pets_seconds_to_target"] is None and r["meets_time_goal"]
-    assert r["within"]["0.16"] == {"fit_seconds": 2.0, "pets_seconds": 8.0, "fit_over_pets": 0.25}
+    assert r["within"]["0.16"] == {
+        "fit_seconds": 2.0,
+        "pets_seconds": 8.0,
+        "fit_over_pets": 0.25,
+        "fit_iterations": 2.0,
+        "pets_iterations": 2.0,
+    }
+    # time = iterations x cost: in iterations, the goal needs PETS / FIT >= 3 x FIT's / PETS's
+    assert r["fit_iterations_to_target"] == 3.0 and r["pets_iterations_to_target"] is None
+    assert r["pets_evaluated_every"] == 2 and r["iteration_ratio_needed"] is None
+    assert wallclock.iteration_ratio_needed(6.0, 4.0) == 4.5
+    assert wallclock.iteration_ratio_needed(None, 4.0) is None
     assert wallclock.meets_time_goal(3.0, 9.0) and not wallclock.meets_time_goal(3.1, 9.0)
     assert not wallclock.meets_time_goal(None, 9.0)
     assert wallclock.main(["--pairs", str(table), "--out", str(tmp_path / "out")]) == 0
     md = (tmp_path / "out" / "pairs.md").read_text()
     assert "| reacher | linear | 0 | 1.0 / 4.0 | 4.00× |" in md and "PETS never (FIT wins)" in md
     assert "1 of 1 pairs" in md and "PETS's 3 evaluation episodes" in md
+    assert "| 3 / never (every 2) | — |" in md
     assert r["same_cpu"] is None and "before the CPU was recorded" in md
     # runs record their CPU (versions.json); a pair from two CPUs is flagged
     for name, cpu in (("reacher-fit-linear-s0", "Xeon A"), ("reacher-pets-s0", "Xeon B")):

@@ -406,3 +406,23 @@ def test_grown_state_continues_like_a_longer_run(short_env, algo):
     )
     with pytest.raises(ValueError, match="more than its iteration count"):
         grow_state(short, other, short_env)
+
+
+def test_checkpoint_from_before_the_later_fields_restores_with_them_filled_in(tmp_path, short_env, fit_run):
+    """A checkpoint written before the label schedule's two state fields existed restores (with
+    them zero, as init sets them), also into a run extended to more iterations."""
+    from fitjax.algorithms.fit import FitState
+    from fitjax.runs import checkpoint
+    from fitjax.runs.restore import LATER_FIELDS, restore_latest, state_shapes
+
+    state, later = fit_run["state"], LATER_FIELDS[FitState]
+    written_before = {f.name: getattr(state, f.name) for f in dataclasses.fields(state) if f.name not in later}
+    d = str(tmp_path / "ckpt")
+    checkpoint.save(d, 3, written_before)
+    restored, step, skipped = restore_latest(d, fit_run["cfg"], short_env)
+    assert (step, skipped) == (3, []) and isinstance(restored, FitState)
+    _assert_trees_close(restored, state.replace(**{name: np.zeros((), bool) for name in later}), "state")
+    longer = dataclasses.replace(fit_run["cfg"], iterations=5)
+    grown, _, _ = restore_latest(d, longer, short_env, previous_iterations=(3,))
+    assert jax.tree.structure(grown) == jax.tree.structure(state_shapes(longer, short_env))
+    assert int(grown.dagger.size) == int(state.dagger.size)

@@ -79,21 +79,51 @@ def grow_state(state: FitState | PetsState, config: RunConfig, env, like: Any = 
     return grown
 
 
+# State fields added after runs had already been checkpointed, each with the value every state
+# had before it existed (all are zeros: what ``init`` sets, and what a run written before them
+# holds in effect). A checkpoint without them restores with them filled in.
+LATER_FIELDS: dict[type, tuple[str, ...]] = {
+    # the label schedule (session 16): False/False is exact for a run without one, and a run
+    # from before it cannot have one (its config.json has no schedule)
+    FitState: ("label_gap_was_small", "labelled_far"),
+}
+
+
+def _without_later_fields(like: Any) -> dict | None:
+    """``like``'s fields as a dict without its :data:`LATER_FIELDS` (None if it has none)."""
+    later = LATER_FIELDS.get(type(like), ())
+    if not later:
+        return None
+    return {f.name: getattr(like, f.name) for f in dataclasses.fields(like) if f.name not in later}
+
+
+def _with_later_fields(restored: Any, like: Any) -> Any:
+    """A state restored without its :data:`LATER_FIELDS` (a dict) as ``like``'s type, with them
+    filled in as zeros; anything else unchanged."""
+    if not isinstance(restored, dict):
+        return restored
+    fields = {name: getattr(like, name) for name in LATER_FIELDS[type(like)]}
+    filled = {name: jnp.zeros(x.shape, x.dtype) for name, x in fields.items()}
+    return type(like)(**restored, **filled)
+
+
 def restore_latest(
     ckpt_dir: str, config: RunConfig, env, previous_iterations: Sequence[int] = (), like: Any = None
 ) -> tuple[Any, int, list[tuple[int, str]]]:
     """``(state, step, skipped)`` like :func:`fitjax.runs.checkpoint.restore_latest_valid` for a run
     now configured as ``config``: each checkpoint (newest first) is tried with ``config``'s
     shapes and then with those of the run's earlier iteration counts ``previous_iterations``
-    (config.json's ``extended_from``), and the state restored is grown to ``config``."""
+    (config.json's ``extended_from``), each also without the fields added since
+    (:data:`LATER_FIELDS`, then filled in), and the state restored is grown to ``config``."""
     like = state_shapes(config, env) if like is None else like
     earlier = [
         state_shapes(dataclasses.replace(config, iterations=n), env)
         for n in sorted(set(previous_iterations), reverse=True)
         if n < config.iterations
     ]
-    state, step, skipped = checkpoint.restore_latest_valid(ckpt_dir, like, tuple(earlier))
-    state = grow_state(state, config, env, like)
+    legacy = [x for x in map(_without_later_fields, (like, *earlier)) if x is not None]
+    state, step, skipped = checkpoint.restore_latest_valid(ckpt_dir, like, (*earlier, *legacy))
+    state = grow_state(_with_later_fields(state, like), config, env, like)
     return state, step, skipped
 
 

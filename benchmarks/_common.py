@@ -118,17 +118,6 @@ def children_peak_rss_mb() -> float:
 # ----------------------------------------------------------------------------- environment
 
 
-def _cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 MACHINE_COLUMNS = [
     "machine",
     "backend",
@@ -149,7 +138,7 @@ def machine_info() -> dict:
     v = runs.versions()
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     return {
-        "machine": f"{platform.node()} {_cpu_model()} ({os.cpu_count()} CPUs)",
+        "machine": f"{platform.node()} {v['cpu_model']} ({os.cpu_count()} CPUs)",
         "backend": f"{jax.default_backend()} x{jax.device_count()}",
         "jax": v["jax"],
         "jaxlib": v["jaxlib"],

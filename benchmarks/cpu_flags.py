@@ -1,14 +1,15 @@
 """What forgetting ``fitjax.configure_cpu()`` costs, and whether the user is told.
 
-    python benchmarks/cpu_flags.py [--tasks reacher,pusher] [--batches 1,8] [--reps 3]
-        [--out benchmarks/results/cpu_flags.md]
+    python benchmarks/cpu_flags.py --tasks reacher,pusher --batches 1,8 --reps 3
 
 For each task and batch, two fresh processes run the same batched MJX rollout (uniform random
 actions, the task's horizon): one calls ``fitjax.configure_cpu()`` first, as ``train.py``, the
 benchmarks and the tests do; the other never calls it (the user who forgot). Each reports the
 compile time, the steady-state seconds per batch (median of ``--reps`` calls), and the
 ``CpuConfigWarning`` fitjax raised. The table gives the slowdown ratio per case, measured in the
-same run on the same machine (load average recorded).
+same run on the same machine (load average recorded). Writes ``--out`` (default
+``benchmarks/results/cpu_flags.md``) and the numbers beside it (``cpu_flags.json``); exits 1
+if a forgetful process was not warned (or a configured one was).
 """
 
 from __future__ import annotations
@@ -69,18 +70,13 @@ def run_case(task: str, batch: int, reps: int, configure: bool) -> dict:
     return json.loads(line[2:])
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--tasks", default="reacher,pusher")
-    p.add_argument("--batches", default="1,8")
-    p.add_argument("--reps", type=int, default=3)
-    p.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "cpu_flags.md"))
-    args = p.parse_args(argv)
+def measure(tasks: list[str], batches: list[int], reps: int) -> list[dict]:
+    """One row per (task, batch): the configured and the forgetful process, and the slowdown."""
     rows = []
-    for task in args.tasks.split(","):
-        for batch in (int(b) for b in args.batches.split(",")):
-            with_flags = run_case(task, batch, args.reps, True)
-            forgot = run_case(task, batch, args.reps, False)
+    for task in tasks:
+        for batch in batches:
+            with_flags = run_case(task, batch, reps, True)
+            forgot = run_case(task, batch, reps, False)
             rows.append(
                 {
                     "task": task,
@@ -96,13 +92,16 @@ def main(argv=None) -> int:
                 f"{bool(forgot['warnings'])} (configured: {bool(with_flags['warnings'])})",
                 flush=True,
             )
-    load = os.getloadavg()
+    return rows
+
+
+def markdown(args, rows: list[dict], load: tuple[float, float, float]) -> list[str]:
     lines = [
         "# Forgetting `fitjax.configure_cpu()`",
         "",
         f"`python benchmarks/cpu_flags.py --tasks {args.tasks} --batches {args.batches} "
         f"--reps {args.reps}`; load average at the end {load[0]:.2f} / {load[1]:.2f} / "
-        f"{load[2]:.2f} (2 cores). Batched MJX rollouts of uniform random actions, the task's "
+        f"{load[2]:.2f} ({os.cpu_count()} cores). Batched MJX rollouts of uniform random actions, the task's "
         "horizon; each case in a fresh process, `XLA_FLAGS` unset.",
         "",
         "| task | batch | configured: s / batch | forgot: s / batch | slowdown "
@@ -119,9 +118,21 @@ def main(argv=None) -> int:
     told = next((r["forgot"]["warnings"][0] for r in rows if r["forgot"]["warnings"]), None)
     if told:
         lines += ["", "The warning the user sees:", "", f"> {told}"]
+    return lines
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--tasks", default="reacher,pusher")
+    p.add_argument("--batches", default="1,8")
+    p.add_argument("--reps", type=int, default=3)
+    p.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "cpu_flags.md"))
+    args = p.parse_args(argv)
+    rows = measure(args.tasks.split(","), [int(b) for b in args.batches.split(",")], args.reps)
+    load = os.getloadavg()
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with open(args.out, "w") as f:
-        f.write("\n".join(lines) + "\n")
+        f.write("\n".join(markdown(args, rows, load)) + "\n")
     with open(os.path.splitext(args.out)[0] + ".json", "w") as f:
         json.dump({"rows": rows, "load_average": load}, f, indent=2)
     print(f"wrote {args.out}")

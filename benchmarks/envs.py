@@ -1,16 +1,17 @@
 """Benchmark the MJX tasks: compile time and env-steps/s of the batched jitted rollout, next to
 C MuJoCo (``mujoco.rollout``, one thread) on the same model in the same run.
 
-    python benchmarks/envs.py            # full: batches 1, 8, 128; Reacher compile study
-    python benchmarks/envs.py --quick    # tiny sizes, a smoke test of the script
+    python benchmarks/envs.py --tasks cartpole,pusher,reacher --batches 1,8,128
 
-Writes ``benchmarks/results/envs.csv`` and ``benchmarks/results/envs.md``.
+Then Reacher's compile time with and without the rolled RK4 and the persistent compilation
+cache, each in a fresh process (``--no-compile-study`` skips it). ``--quick``: tiny sizes, a
+smoke test of the script. Writes ``envs.csv`` and ``envs.md`` under ``--out`` (default
+``benchmarks/results``).
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import platform
 import subprocess
@@ -23,23 +24,15 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 
+import _common as C
 import fitjax
 from fitjax import envs
 from fitjax.core.rollout import batched_episodes, uniform_random_policy
-
-RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
 
 
 def make_rollout(env, num_envs):
     policy = uniform_random_policy(env)
     return jax.jit(lambda key: batched_episodes(env, policy, None, key, num_envs))
-
-
-def timed_compile(fn, *args):
-    """``(fn.lower(*args).compile(), seconds)``; ``fn`` is a jitted function."""
-    t0 = time.perf_counter()
-    compiled = fn.lower(*args).compile()
-    return compiled, time.perf_counter() - t0
 
 
 def best_time(fn, reps):
@@ -54,7 +47,7 @@ def best_time(fn, reps):
 def mjx_rollout_speed(env, num_envs, reps):
     """(compile seconds, env-steps/s) of the jitted vmapped ``env.horizon``-step episode."""
     key = jax.random.PRNGKey(0)
-    compiled, compile_s = timed_compile(make_rollout(env, num_envs), key)
+    compiled, compile_s = C.timed_compile(make_rollout(env, num_envs), key)
     jax.block_until_ready(compiled(key))  # warm-up
     seconds = best_time(lambda: compiled(jax.random.PRNGKey(1)), reps)
     return compile_s, num_envs * env.horizon / seconds
@@ -72,12 +65,11 @@ def c_rollout_speed(env, num_envs, reps):
     actions = rng.uniform(env.action_low, env.action_high, (num_envs, env.horizon, env.action_size))
     control = np.repeat(actions, env.config.frame_skip, axis=1).astype(np.float64)
     initial = np.tile(state, (num_envs, 1))
-    run = lambda: mujoco.rollout.rollout(m, d, initial, control)
-    run()
+    mujoco.rollout.rollout(m, d, initial, control)  # warm-up
     times = []
     for _ in range(reps):
         t0 = time.perf_counter()
-        run()
+        mujoco.rollout.rollout(m, d, initial, control)
         times.append(time.perf_counter() - t0)
     return num_envs * env.horizon / min(times)
 
@@ -87,7 +79,7 @@ def _compile_probe(rolled: bool, cache_dir: str, horizon: int) -> float:
     if cache_dir:
         fitjax.enable_compilation_cache(cache_dir)
     env = envs.make("reacher", horizon=horizon, rolled_rk4=rolled)
-    return timed_compile(make_rollout(env, 1), jax.random.PRNGKey(0))[1]
+    return C.timed_compile(make_rollout(env, 1), jax.random.PRNGKey(0))[1]
 
 
 def reacher_compile_study(horizon):
@@ -97,13 +89,9 @@ def reacher_compile_study(horizon):
     for rolled in (False, True):
         with tempfile.TemporaryDirectory() as cache:
             for phase, cache_dir in (("no cache", ""), ("cold cache", cache), ("warm cache", cache)):
+                probe = f"{int(rolled)},{cache_dir},{horizon}"
                 out = subprocess.run(
-                    [
-                        sys.executable,
-                        os.path.abspath(__file__),
-                        "--compile-probe",
-                        f"{int(rolled)},{cache_dir},{horizon}",
-                    ],
+                    [sys.executable, os.path.abspath(__file__), "--compile-probe", probe],
                     capture_output=True,
                     text=True,
                     check=True,
@@ -115,40 +103,19 @@ def reacher_compile_study(horizon):
     return rows
 
 
-def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--quick", action="store_true", help="tiny sizes (batches 1,2; 10 steps; 1 rep)")
-    parser.add_argument("--tasks", default=",".join(envs.names()))
-    parser.add_argument("--batches", default="1,8,128")
-    parser.add_argument("--horizon", type=int, default=150)
-    parser.add_argument("--reps", type=int, default=3)
-    parser.add_argument("--no-compile-study", action="store_true", help="skip the Reacher RK4 compile study")
-    parser.add_argument("--out", default=RESULTS)
-    parser.add_argument("--compile-probe", help=argparse.SUPPRESS)  # internal: rolled,cache,horizon
-    args = parser.parse_args(argv)
-    fitjax.configure_cpu(cache=False)  # the probes set their own cache
-    if args.compile_probe:
-        rolled, cache_dir, horizon = args.compile_probe.split(",")
-        print(_compile_probe(bool(int(rolled)), cache_dir, int(horizon)))
-        return
-    if args.quick:
-        args.batches, args.horizon, args.reps = "1,2", 10, 1
-    batches = [int(b) for b in args.batches.split(",")]
-    tasks = args.tasks.split(",")
-    for t in tasks:
-        envs.env_class(t)  # clear error for unknown names
-
+def measure_tasks(tasks, batches, horizon, reps) -> list[dict]:
+    """One row per (task, batch): MJX compile time and env-steps/s, C MuJoCo's, their ratio."""
     rows = []
     for task in tasks:
-        env = envs.make(task, horizon=args.horizon)
+        env = envs.make(task, horizon=horizon)
         for b in batches:
-            compile_s, mjx_sps = mjx_rollout_speed(env, b, args.reps)
-            c_sps = c_rollout_speed(env, b, args.reps)
+            compile_s, mjx_sps = mjx_rollout_speed(env, b, reps)
+            c_sps = c_rollout_speed(env, b, reps)
             rows.append(
                 {
                     "task": task,
                     "batch": b,
-                    "horizon": args.horizon,
+                    "horizon": horizon,
                     "compile_s": round(compile_s, 2),
                     "mjx_steps_per_s": round(mjx_sps),
                     "c_steps_per_s": round(c_sps),
@@ -156,13 +123,10 @@ def main(argv=None):
                 }
             )
             print(rows[-1], flush=True)
-    study = [] if (args.no_compile_study or "reacher" not in tasks) else reacher_compile_study(args.horizon)
+    return rows
 
-    os.makedirs(args.out, exist_ok=True)
-    with open(os.path.join(args.out, "envs.csv"), "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+
+def markdown(args, rows, study) -> list[str]:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     lines = [
         "# MJX environment benchmark",
@@ -184,8 +148,38 @@ def main(argv=None):
     if study:
         lines += ["", "Reacher batch-1 rollout compile time:", "", "| variant | compile (s) |", "|---|---:|"]
         lines += [f"| {r['variant']} | {r['compile_s']} |" for r in study]
-    with open(os.path.join(args.out, "envs.md"), "w") as f:
-        f.write("\n".join(lines) + "\n")
+    return lines
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--quick", action="store_true", help="tiny sizes (batches 1,2; 10 steps; 1 rep)")
+    p.add_argument("--tasks", default=",".join(envs.names()))
+    p.add_argument("--batches", default="1,8,128")
+    p.add_argument("--horizon", type=int, default=150)
+    p.add_argument("--reps", type=int, default=3)
+    p.add_argument("--no-compile-study", action="store_true", help="skip the Reacher RK4 compile study")
+    p.add_argument("--out", default=C.RESULTS)
+    p.add_argument("--compile-probe", help=argparse.SUPPRESS)  # internal: rolled,cache,horizon
+    return p
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    if args.compile_probe:
+        rolled, cache_dir, horizon = args.compile_probe.split(",")
+        print(_compile_probe(bool(int(rolled)), cache_dir, int(horizon)))
+        return
+    if args.quick:
+        args.batches, args.horizon, args.reps = "1,2", 10, 1
+    tasks = args.tasks.split(",")
+    for t in tasks:
+        envs.env_class(t)  # clear error for unknown names
+    rows = measure_tasks(tasks, [int(b) for b in args.batches.split(",")], args.horizon, args.reps)
+    study = [] if (args.no_compile_study or "reacher" not in tasks) else reacher_compile_study(args.horizon)
+    C.write_csv(os.path.join(args.out, "envs.csv"), rows)
+    lines = markdown(args, rows, study)
+    C.write_markdown(os.path.join(args.out, "envs.md"), lines)
     print("\n".join(lines))
 
 

@@ -1,32 +1,32 @@
 """Return against training wall-clock: FIT's learner vs PETS, from finished run folders.
 
-    python benchmarks/wallclock.py --fit RUN [RUN ...] --pets RUN [RUN ...] \
-        [--out benchmarks/results/wallclock] [--title TEXT]
-    python benchmarks/wallclock.py --pairs benchmarks/results/table1 --out DIR   # every pair
-    python benchmarks/wallclock.py --pairs VARIANT_DIR --pets-from benchmarks/results/table1 --out DIR
+    python benchmarks/wallclock.py --pairs benchmarks/results/table1 --out benchmarks/results/table1_wallclock
+
+``--pairs DIR`` compares every finished FIT cell of a Table 1 folder (``fitjax.study``) with the
+PETS cell of its task and seed (``--pets-from DIR``: the PETS cells of another folder, for a FIT
+variant's cells) and writes ``pairs.md`` and ``pairs.json``; ``--fit RUN ... --pets RUN ...``
+compares chosen runs (several of one kind: their mean over the evaluations they share) and
+writes ``wallclock.png`` and ``wallclock.json``.
 
 Each run's wall-clock is the cumulative ``seconds`` of its ``metrics.jsonl`` (compile time
 excluded). By default the periodic MPC evaluations are taken out, since they are measurement,
-not training: FIT's supervisor evaluation and PETS's evaluation episodes (3 MPC episodes each,
-every ``--eval-supervisor-every`` iterations) run inside the compiled step of those iterations,
-so an evaluating iteration's seconds are replaced by the median of the non-evaluating
-iterations within 5 of it in the same run (the learner's own evaluation, a few policy episodes
-per iteration, is kept). ``--with-evaluation`` uses the raw seconds. The curves are FIT's
-learner and PETS's controller on the runs' fixed evaluation episodes
-(``fitjax.algorithms.evaluation``), the learner on the same episodes as PETS (the first 3 of
-its 5: ``return_on_first_episodes``, like for like); several runs of one kind are drawn as their mean over the
-evaluations both have.
+not training: an evaluating iteration's seconds (FIT's supervisor evaluation, PETS's
+evaluation episodes) are replaced by the median of the non-evaluating iterations within 5 of it
+in the same run (the learner's own evaluation, a few policy episodes, is kept);
+``--with-evaluation`` uses the raw seconds. The curves are FIT's learner and PETS's controller
+on the runs' fixed evaluation episodes (``fitjax.algorithms.evaluation``), the learner on the
+same episodes as PETS (the first 3 of its 5: ``return_on_first_episodes``, like for like).
 
 The target is the higher of PETS's final return and FIT's final return (means over the runs);
 "time to target" is the first evaluation at or above it (seconds), and the ratio FIT / PETS is
-the issue's measure (PETS that never reaches the target: no ratio, FIT wins outright); the
-same for "within 5% / 16% of the target" (the paper's claim is "within 16% of PETS").
-"Iterations to target" are the iterations of those evaluations: time = iterations x cost per
-iteration, so the goal needs PETS / FIT iteration cost >= 3 x FIT's iterations / PETS's
-(``iteration_ratio_needed``; PETS is evaluated every k-th iteration, so its count is an upper
-bound at that resolution). Also each run's median training iteration (the ratio PETS / FIT is the issue's "a FIT
-iteration >= 3x cheaper") and, where the run recorded them, the load average beside it and
-its cores. Writes ``wallclock.png`` and ``wallclock.json`` into ``--out``.
+the headline measure (the time goal: at most 1/3; PETS that never reaches the target: no ratio,
+FIT wins outright); the same for "within 5% / 16% of the target" (the paper's claim is "within
+16% of PETS"). "Iterations to target" are the iterations of those evaluations: time =
+iterations x cost per iteration, so the time goal needs a PETS / FIT iteration cost >= 3 x FIT's
+iterations / PETS's (``iteration_ratio_needed``; PETS is evaluated every k-th iteration, so its
+count is an upper bound at that resolution). Also each run's median training iteration (PETS /
+FIT: how much cheaper a FIT iteration is) and, where the run recorded them, the load average
+beside it, its cores and its CPU.
 """
 
 from __future__ import annotations
@@ -119,7 +119,7 @@ def time_to(c: dict, target: float, at: str = "seconds") -> float | None:
 
 def iteration_ratio_needed(fit_iterations: float | None, pets_iterations: float | None) -> float | None:
     """The PETS / FIT iteration cost at which FIT's ``fit_iterations`` would take a third of
-    PETS's ``pets_iterations`` (time = iterations x cost per iteration): goal 2 in iterations."""
+    PETS's ``pets_iterations`` (time = iterations x cost per iteration): the time goal in iterations."""
     if fit_iterations is None or pets_iterations is None:
         return None
     return 3.0 * fit_iterations / pets_iterations
@@ -297,7 +297,7 @@ def evaluated_every(iterations: list) -> int | None:
 
 
 def meets_time_goal(fit_seconds: float | None, pets_seconds: float | None, share: float = 1 / 3) -> bool:
-    """Issue 19's goal: FIT reaches the target in at most ``share`` of PETS's time (or PETS never does)."""
+    """The time goal: FIT reaches the target in at most ``share`` of PETS's time (or PETS never does)."""
     if fit_seconds is None:
         return False
     return pets_seconds is None or fit_seconds <= share * pets_seconds
@@ -331,15 +331,15 @@ def pairs_markdown(rows: list[dict], results_dir: str, pets_dir: str | None = No
         "(`benchmarks/wallclock.py`); the cells ran one core each, beside whatever the other core "
         "ran, so the two runs of a pair did not always run side by side: read the ratios as "
         "indicative. Target: the higher of the two final returns; time to target FIT / PETS is the "
-        "issue's measure (goal ≤ 0.33), also for within 5% and 16% of the target. Iterations to "
+        "headline measure (the time goal: ≤ 0.33), also for within 5% and 16% of the target. Iterations to "
         "target: the first evaluated iteration at or above it (PETS is evaluated every k-th "
         "iteration, so its count is an upper bound at that resolution); time = iterations × cost per "
-        "iteration, so the goal needs a PETS / FIT iteration cost of at least 3 × FIT's iterations / "
+        "iteration, so the time goal needs a PETS / FIT iteration cost of at least 3 × FIT's iterations / "
         "PETS's (the last column, against the measured one).",
         "",
         "| task | learner | seed | iteration s: FIT / PETS | PETS / FIT iteration | training min: FIT / PETS "
         "| final: learner / PETS | time to target FIT / PETS | within 5% | within 16% "
-        "| iterations to target: FIT / PETS (every k) | PETS / FIT iteration the goal needs |",
+        "| iterations to target: FIT / PETS (every k) | PETS / FIT iteration the time goal needs |",
         "|---|---|---:|---|---:|---|---|---:|---:|---:|---|---:|",
     ]
     for p in rows:
@@ -404,7 +404,7 @@ def plot(result: dict, path: str, title: str, x: str = "seconds") -> None:
     plt.close(fig)
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--fit", nargs="+", help="FIT run folders")
     p.add_argument("--pets", nargs="+", help="PETS run folders")
@@ -420,6 +420,11 @@ def main(argv=None) -> int:
     p.add_argument(
         "--x", choices=("seconds", "iterations"), default="seconds", help="the figure's axis (default: seconds)"
     )
+    return p
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = build_parser()
     args = p.parse_args(argv)
     if args.pairs:
         if args.fit or args.pets:
@@ -428,31 +433,28 @@ def main(argv=None) -> int:
         p.error("give --fit and --pets run folders, or --pairs TABLE1_DIR")
     if args.pets_from and not args.pairs:
         p.error("--pets-from goes with --pairs")
-    try:
-        for folder in (args.pairs, args.pets_from):
-            if folder and not os.path.isdir(folder):
-                raise FileNotFoundError(f"{folder!r} is not a folder")
-        result = (
-            pairs(args.pairs, args.with_evaluation, args.pets_from)
-            if args.pairs
-            else compare(args.fit, args.pets, args.with_evaluation)
-        )
-    except (ValueError, FileNotFoundError) as err:
-        print(f"wallclock: error: {err}", file=sys.stderr)
-        return 2
-    os.makedirs(args.out, exist_ok=True)
-    if args.pairs:
-        with open(os.path.join(args.out, "pairs.json"), "w") as f:
-            json.dump(result, f, indent=2)
-        text = pairs_markdown(result, os.path.relpath(args.pairs), args.pets_from and os.path.relpath(args.pets_from))
-        with open(os.path.join(args.out, "pairs.md"), "w") as f:
-            f.write(text)
-        print(text)
-        return 0
+    return args
+
+
+def write_pairs(args, rows: list[dict]) -> None:
+    """``pairs.json`` and ``pairs.md`` into ``--out``; the markdown printed."""
+    with open(os.path.join(args.out, "pairs.json"), "w") as f:
+        json.dump(rows, f, indent=2)
+    text = pairs_markdown(rows, os.path.relpath(args.pairs), args.pets_from and os.path.relpath(args.pets_from))
+    with open(os.path.join(args.out, "pairs.md"), "w") as f:
+        f.write(text)
+    print(text)
+
+
+def _or_none(value, text: str) -> str:
+    return text.format(value) if value is not None else ""
+
+
+def write_comparison(args, result: dict) -> None:
+    """``wallclock.json`` and ``wallclock.png`` into ``--out``; the numbers printed."""
     with open(os.path.join(args.out, "wallclock.json"), "w") as f:
         json.dump(result, f, indent=2)
     plot(result, os.path.join(args.out, "wallclock.png"), args.title, args.x)
-    ratio = result["fit_over_pets_time_to_target"]
     if result["pets_over_fit_iteration"] is not None:
         print(
             f"median training iteration: FIT {result['fit_iteration_seconds']:.1f} s, PETS "
@@ -460,22 +462,38 @@ def main(argv=None) -> int:
         )
     print(
         f"target {result['target_return']:.1f}: FIT {result['fit_seconds_to_target']} s, PETS "
-        f"{result['pets_seconds_to_target']} s" + (f", FIT / PETS = {ratio:.2f}" if ratio is not None else "")
+        f"{result['pets_seconds_to_target']} s"
+        + _or_none(result["fit_over_pets_time_to_target"], ", FIT / PETS = {:.2f}")
     )
     print(
         f"iterations to target: FIT {result['fit_iterations_to_target']}, PETS {result['pets_iterations_to_target']}"
-        + (
-            f" (the goal needs PETS / FIT iteration >= {result['iteration_ratio_needed']:.1f})"
-            if result["iteration_ratio_needed"]
-            else ""
-        )
+        + _or_none(result["iteration_ratio_needed"], " (the time goal needs PETS / FIT iteration >= {:.1f})")
     )
     for tol, w in result["within"].items():
         print(
-            f"within {float(tol):.0%} ({w['return']:.1f}): FIT {w['fit_seconds']} s, PETS "
-            f"{w['pets_seconds']} s"
-            + (f", FIT / PETS = {w['fit_over_pets']:.2f}" if w["fit_over_pets"] is not None else "")
+            f"within {float(tol):.0%} ({w['return']:.1f}): FIT {w['fit_seconds']} s, PETS {w['pets_seconds']} s"
+            + _or_none(w["fit_over_pets"], ", FIT / PETS = {:.2f}")
         )
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    try:
+        for folder in (args.pairs, args.pets_from):
+            if folder and not os.path.isdir(folder):
+                raise FileNotFoundError(f"{folder!r} is not a folder")
+        if args.pairs:
+            result = pairs(args.pairs, args.with_evaluation, args.pets_from)
+        else:
+            result = compare(args.fit, args.pets, args.with_evaluation)
+    except (ValueError, FileNotFoundError) as err:
+        print(f"wallclock: error: {err}", file=sys.stderr)
+        return 2
+    os.makedirs(args.out, exist_ok=True)
+    if args.pairs:
+        write_pairs(args, result)
+    else:
+        write_comparison(args, result)
     return 0
 
 

@@ -7,6 +7,7 @@ environments feel familiar, without depending on it.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import os
 
 import jax
@@ -31,7 +32,7 @@ mjx = _import_mjx_quietly()
 from mujoco.mjx._src import forward as _mjx_forward  # noqa: E402  (after the quiet import)
 from mujoco.mjx._src import scan as _mjx_scan  # noqa: E402
 
-ASSET_DIR = os.path.dirname(os.path.abspath(__file__))
+from fitjax.protocols import not_implemented  # noqa: E402
 
 
 @struct.dataclass
@@ -95,12 +96,26 @@ def rk4_step_rolled(m: mjx.Model, d: mjx.Data) -> mjx.Data:
     return F._advance(m, d, act_dot, qacc, qvel)
 
 
-class MjxEnv:
-    """Base class: compiles the task's MJCF once, exposes the C model and the MJX model.
+def _xml_path(cls: type) -> str:
+    """``cls.xml_file``, relative to the folder of the module that set it (or absolute)."""
+    for klass in cls.__mro__:
+        if "xml_file" in vars(klass):
+            if os.path.isabs(klass.xml_file):
+                return klass.xml_file
+            return os.path.join(os.path.dirname(os.path.abspath(inspect.getfile(klass))), klass.xml_file)
+    raise ValueError(f"{cls.__name__} sets no xml_file (the path of its MJCF model)")
 
-    Subclasses set ``xml_file`` and implement ``_reset_qpos_qvel``, ``_observe``, ``_goal``,
-    ``_reward``, ``cost`` and optionally ``model_input`` and ``qpos_qvel_from_obs`` (where the
-    observation is a full state; a perfect-model planner needs it).
+
+class MjxEnv:
+    """Base class of an MJX task (:class:`fitjax.protocols.Env`): compiles the task's MJCF once
+    and exposes the C model and the MJX model.
+
+    A subclass sets ``name`` and ``xml_file`` (relative to its own module's folder, or absolute)
+    and implements ``initial_qpos_qvel`` (or ``initial_data`` for more than joint state: mocap
+    bodies, say) and ``observe``; ``cost`` for a model-based supervisor, ``goal_distance`` for
+    evaluation's distance and success metrics, and optionally ``reward`` (default: minus
+    ``cost``), ``goal``, ``model_input`` and ``qpos_qvel_from_obs`` (where the observation is a
+    full state; a perfect-model planner needs it).
     """
 
     name: str = "base"
@@ -116,8 +131,11 @@ class MjxEnv:
 
     def __init__(self, config: EnvConfig | None = None):
         self.config = config if config is not None else self.config_class()
-        self.mj_model = mujoco.MjModel.from_xml_path(os.path.join(ASSET_DIR, self.xml_file))
-        mjx_source = mujoco.MjModel.from_xml_path(os.path.join(ASSET_DIR, self.xml_file))
+        path = _xml_path(type(self))
+        if not os.path.isfile(path):
+            raise FileNotFoundError(f"{type(self).__name__}: no MJCF model at {path!r} (xml_file)")
+        self.mj_model = mujoco.MjModel.from_xml_path(path)
+        mjx_source = mujoco.MjModel.from_xml_path(path)
         mjx_source.opt.iterations = self.config.solver_iterations
         mjx_source.opt.ls_iterations = self.config.ls_iterations
         self.mjx_model = mjx.put_model(mjx_source, impl="jax")
@@ -130,7 +148,7 @@ class MjxEnv:
     # ------------------------------------------------------------------ properties
     @property
     def observation_size(self) -> int:
-        return int(jax.eval_shape(self._observe, self._data_template).shape[-1])
+        return int(jax.eval_shape(self.observe, self._data_template).shape[-1])
 
     @property
     def action_size(self) -> int:
@@ -178,10 +196,18 @@ class MjxEnv:
 
     def reset(self, key: jax.Array) -> EnvState:
         """Sample an initial state."""
-        return self.init_state(*self._reset_qpos_qvel(key))
+        return self.state_from_data(self.initial_data(key))
+
+    def initial_data(self, key: jax.Array) -> mjx.Data:
+        """The simulator state an episode starts from (default: ``initial_qpos_qvel``'s joint
+        state). Override it to set more than joint state (mocap goals, say)."""
+        return self.pipeline_init(*self._checked_joint_state(*self.initial_qpos_qvel(key)))
 
     def init_state(self, qpos: jax.Array, qvel: jax.Array) -> EnvState:
         """The ``EnvState`` at joint state ``(qpos, qvel)`` (step counter 0)."""
+        return self.state_from_data(self.pipeline_init(*self._checked_joint_state(qpos, qvel)))
+
+    def _checked_joint_state(self, qpos, qvel):
         qpos, qvel = jnp.asarray(qpos, jnp.float32), jnp.asarray(qvel, jnp.float32)
         nq, nv = self.mj_model.nq, self.mj_model.nv
         if qpos.shape != (nq,) or qvel.shape != (nv,):
@@ -189,8 +215,11 @@ class MjxEnv:
                 f"{self.name}: expected qpos ({nq},) and qvel ({nv},), got {qpos.shape} and "
                 f"{qvel.shape} (vmap for batches)"
             )
-        data = self.pipeline_init(qpos, qvel)
-        obs = self._observe(data)
+        return qpos, qvel
+
+    def state_from_data(self, data: mjx.Data) -> EnvState:
+        """The ``EnvState`` of an episode starting at ``data`` (step counter 0)."""
+        obs = self.observe(data)
         zero = jnp.zeros((), jnp.float32)
         return EnvState(
             data=data,
@@ -198,7 +227,7 @@ class MjxEnv:
             reward=zero,
             done=zero,
             metrics={},
-            info={"step": jnp.zeros((), jnp.int32), "goal": self._goal(data)},
+            info={"step": jnp.zeros((), jnp.int32), "goal": self.goal(data)},
         )
 
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
@@ -209,8 +238,8 @@ class MjxEnv:
                 f"{self.name}: expected an action of shape ({self.action_size},), got {action.shape} (vmap for batches)"
             )
         data = self.pipeline_step(state.data, action)
-        obs = self._observe(data)
-        reward = self._reward(state.data, data, state.obs, action, obs)
+        obs = self.observe(data)
+        reward = self.reward(state.data, data, state.obs, action, obs)
         step = state.info["step"] + 1
         done = (step >= self.horizon).astype(jnp.float32)
         info = {**state.info, "step": step}
@@ -221,26 +250,36 @@ class MjxEnv:
         return obs
 
     # ------------------------------------------------------------------ task hooks
-    def _reset_qpos_qvel(self, key: jax.Array) -> tuple[jax.Array, jax.Array]:
-        raise NotImplementedError
+    @not_implemented
+    def initial_qpos_qvel(self, key: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """Sample the joint state ``(qpos [nq], qvel [nv])`` an episode starts from."""
+        raise NotImplementedError(f"{type(self).__name__} must define initial_qpos_qvel(key) or initial_data(key)")
 
-    def _observe(self, data: mjx.Data) -> jax.Array:
-        raise NotImplementedError
+    @not_implemented
+    def observe(self, data: mjx.Data) -> jax.Array:
+        """The observation ``[O]`` of a simulator state."""
+        raise NotImplementedError(f"{type(self).__name__} must define observe(data)")
 
-    def _goal(self, data: mjx.Data) -> jax.Array:
-        raise NotImplementedError
+    def goal(self, data: mjx.Data) -> jax.Array:
+        """The episode's goal, kept in ``state.info["goal"]`` (default: none, an empty array)."""
+        del data
+        return jnp.zeros((0,), jnp.float32)
 
-    def _reward(self, data_before, data_after, obs_before, action, obs_after) -> jax.Array:
-        raise NotImplementedError
+    def reward(self, data_before, data_after, obs_before, action, obs_after) -> jax.Array:
+        """The reward of a transition (default: minus ``cost``)."""
+        del data_before, data_after
+        return -self.cost(obs_before, action, obs_after)
 
+    @not_implemented
     def cost(self, obs: jax.Array, action: jax.Array, next_obs: jax.Array) -> jax.Array:
         """The planner's per-step cost from observations only (no ``mjx.Data``); the planner
         passes predicted states whose ``episode_constant_dims`` hold the root's values."""
-        raise NotImplementedError
+        raise NotImplementedError(f"{type(self).__name__} defines no cost(obs, action, next_obs)")
 
+    @not_implemented
     def goal_distance(self, obs: jax.Array) -> jax.Array:
         """How far ``obs[..., O]`` is from solving the task, in metres (0 = solved)."""
-        raise NotImplementedError
+        raise NotImplementedError(f"{type(self).__name__} defines no goal_distance(obs)")
 
     def _check_transition(self, obs, action, next_obs) -> None:
         """Shape guard for ``cost``: one unbatched transition (a batch would be summed over)."""

@@ -63,17 +63,17 @@ class Cartpole(MjxEnv):
         return obs[..., 0:2], obs[..., 2:4]
 
     # ------------------------------------------------------------------ task hooks
-    def _reset_qpos_qvel(self, key):
+    def initial_qpos_qvel(self, key):
         noise = self.config.reset_std * jax.random.normal(key, (4,), jnp.float32)
         return noise[0:2], noise[2:4]
 
-    def _observe(self, data: mjx.Data) -> jax.Array:
+    def observe(self, data: mjx.Data) -> jax.Array:
         return jnp.concatenate([data.qpos, data.qvel])
 
-    def _goal(self, data: mjx.Data) -> jax.Array:
+    def goal(self, data: mjx.Data) -> jax.Array:
         return jnp.asarray(UPRIGHT_TIP, jnp.float32)
 
-    def _reward(self, data_before, data_after, obs_before, action, obs_after):
+    def reward(self, data_before, data_after, obs_before, action, obs_after):
         # Tip from the simulated pole frame (its axis, 0.6 m down), independent of the formula
         # in ``tip_position`` that ``cost`` uses; the two agree exactly.
         tip = data_after.xpos[self._pole_id] + data_after.xmat[self._pole_id] @ jnp.asarray(

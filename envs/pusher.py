@@ -80,7 +80,7 @@ class Pusher(MjxEnv):
         )
 
     # ------------------------------------------------------------------ task hooks
-    def _reset_qpos_qvel(self, key):
+    def initial_qpos_qvel(self, key):
         k_obj, k_vel = jax.random.split(key)
         obj = jnp.asarray([-0.25, 0.15], jnp.float32) + self.config.object_std * jax.random.normal(
             k_obj, (2,), jnp.float32
@@ -90,7 +90,7 @@ class Pusher(MjxEnv):
         qvel = jnp.zeros((self.mj_model.nv,), jnp.float32).at[0:7].set(arm_vel)
         return qpos, qvel
 
-    def _observe(self, data: mjx.Data) -> jax.Array:
+    def observe(self, data: mjx.Data) -> jax.Array:
         return jnp.concatenate(
             [
                 data.qpos[0:7],
@@ -100,10 +100,10 @@ class Pusher(MjxEnv):
             ]
         )
 
-    def _goal(self, data: mjx.Data) -> jax.Array:
+    def goal(self, data: mjx.Data) -> jax.Array:
         return data.xpos[self._goal_id]
 
-    def _reward(self, data_before, data_after, obs_before, action, obs_after):
+    def reward(self, data_before, data_after, obs_before, action, obs_after):
         # Read from the simulated bodies (goal included), not the observation, on purpose.
         obj = data_before.xpos[self._object_id]
         tip = data_before.subtree_com[self._tips_id]

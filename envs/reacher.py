@@ -129,18 +129,18 @@ class Reacher(MjxEnv):
         return qpos, qvel
 
     # ------------------------------------------------------------------ task hooks
-    def _reset_qpos_qvel(self, key):
+    def initial_qpos_qvel(self, key):
         noise = self.config.goal_std * jax.random.normal(key, (3,), jnp.float32)
         qpos = self._qpos0.at[7:10].add(noise)
         return qpos, jnp.zeros((self.mj_model.nv,), jnp.float32)
 
-    def _observe(self, data: mjx.Data) -> jax.Array:
+    def observe(self, data: mjx.Data) -> jax.Array:
         return jnp.concatenate([data.qpos[0:10], data.qvel[0:7]])
 
-    def _goal(self, data: mjx.Data) -> jax.Array:
+    def goal(self, data: mjx.Data) -> jax.Array:
         return data.qpos[7:10]
 
-    def _reward(self, data_before, data_after, obs_before, action, obs_after):
+    def reward(self, data_before, data_after, obs_before, action, obs_after):
         # From the simulated bodies, independent of the closed-form FK used by ``cost``.
         ee = jnp.mean(data_after.xpos[self._tip_ids], axis=0)
         dist = ee - data_after.xpos[self._target_id]

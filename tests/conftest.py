@@ -13,4 +13,4 @@ def envs_by_name():
     """Built environments shared across tests (building compiles the MJCF once)."""
     from fitjax import envs
 
-    return {name: envs.make(name) for name in envs.names()}
+    return {name: envs.make(name) for name in ("reacher", "pusher", "cartpole")}

@@ -12,6 +12,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 LAYERS = {
     "fitjax": 0,
     "fitjax.cpu": 0,
+    "fitjax.protocols": 0,
     "fitjax.envs": 1,
     "fitjax.core": 1,
     "fitjax.supervisor": 2,
@@ -21,6 +22,7 @@ LAYERS = {
     "fitjax.analysis": 5,
     "fitjax.cli": 6,
     "fitjax.study": 6,
+    "fitjax.export": 6,
 }
 
 
@@ -70,14 +72,10 @@ def test_every_module_is_in_the_architecture_doc():
     named = set(re.findall(r"`(fitjax(?:\.\w+)*)`", doc))
     missing = sorted(set(package_modules()) - named)
     assert not missing, f"docs/ARCHITECTURE.md does not describe: {missing}"
-    from fitjax import _moved
-
     modules = set(package_modules())
-    # a name is a module, an attribute of a module below the root, or an old path kept one release
+    # a name is a module or an attribute of a module below the root
     stale = sorted(
-        m
-        for m in named
-        if m not in modules and m not in _moved.MOVED and not any(m.startswith(p + ".") for p in modules - {"fitjax"})
+        m for m in named if m not in modules and not any(m.startswith(p + ".") for p in modules - {"fitjax"})
     )
     assert not stale, f"docs/ARCHITECTURE.md names modules that do not exist: {stale}"
 
@@ -93,23 +91,6 @@ def test_layers_only_import_downwards():
 
 def test_the_import_scan_sees_imports():
     modules = package_modules()
-    assert "fitjax.algorithms.build" in imported_fitjax_modules(modules["fitjax.cli"], "fitjax.cli")
+    assert "fitjax.runs.driver" in imported_fitjax_modules(modules["fitjax.cli"], "fitjax.cli")
     assert "fitjax.envs.base" in imported_fitjax_modules(modules["fitjax.envs"], "fitjax.envs")
     assert layer("fitjax.runs.restore") == 4 and layer("fitjax.cpu") == 0
-
-
-def test_old_module_paths_load_the_new_homes_with_a_warning():
-    import importlib
-    import sys
-    import warnings
-
-    from fitjax import _moved
-
-    for old, new in _moved.MOVED.items():
-        assert new in package_modules(), f"{old} -> {new}: no such module"
-    sys.modules.pop("fitjax.fit", None)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        old = importlib.import_module("fitjax.fit")
-    assert old is importlib.import_module("fitjax.algorithms.fit")
-    assert any("fitjax.fit moved to fitjax.algorithms.fit" in str(w.message) for w in caught)

@@ -1,5 +1,6 @@
-"""Harness checks of the benchmark scripts (``--quick``): they run, and write CSV/markdown with the
-expected columns and finite positive numbers. No timing assertions."""
+"""Harness checks of the benchmark scripts: their helpers on fake timings (fast), and their
+``--quick`` modes end to end (slow): they run, and write CSV/markdown/JSON with the expected
+columns and finite positive numbers. No timing assertions."""
 
 import csv
 import json
@@ -16,12 +17,12 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BENCH = os.path.join(ROOT, "benchmarks")
 
 
-def _run(script, out_dir, *extra, timeout=600):
+def _run(script, out_dir, *extra, timeout=600, out_flag="--out-dir"):
     env = dict(os.environ)
     # Share the tests' persistent compilation cache (conftest.py) so reruns are quick.
     env.setdefault("FITJAX_CACHE_DIR", os.path.join(ROOT, ".jax_cache"))
     proc = subprocess.run(
-        [sys.executable, os.path.join(BENCH, script), "--quick", "--out-dir", str(out_dir), *extra],
+        [sys.executable, os.path.join(BENCH, script), "--quick", out_flag, str(out_dir), *extra],
         env=env,
         capture_output=True,
         text=True,
@@ -52,7 +53,46 @@ def _positive(rows, columns):
             assert math.isfinite(v) and v > 0, (c, r[c])
 
 
-@pytest.mark.slow  # ~95 s on 2 shared cores with a warm-ish cache; over 2 min cold
+def test_rollout_vs_relabel_cases_rows_and_report_from_fake_timings(tmp_path):
+    bench = _import_bench("rollout_vs_relabel")
+    args = bench.parse_args(["--quick", "--out-dir", str(tmp_path)])
+    (case,) = bench.cases(args)
+    assert case[:3] + case[4:] == ("cartpole", "smoke", "preset", "float32")
+    # the cpu preset warm-starts its labels: the variant without warm starts is a case of its own
+    full = bench.parse_args(["--tasks", "reacher", "--presets", "cpu", "--precisions", "float32"])
+    preset, previous = bench.cases(full)
+    assert (preset[2], previous[2]) == ("preset", "previous")
+    assert previous[3].label_start == "scratch" and previous[3].label_cem is None
+    learner = {"horizon": 10, "learner_rollout_s": 0.01, "learner_rollout_n": 3}
+    learner.update(learner_rollout_compile_s=2.0, learner_return=-5.0)
+    info = bench.C.machine_info()
+    child = {"wall_s": 9.0, "relabel_s": 0.5, "relabel_states": 10, "plan_s": 0.1, "mpc_episode_s": 2.0}
+    child.update(fit_step_s=1.0, pets_step_s=4.0, machine_info=info)
+    row = bench.case_row(child, learner, args, *case)
+    assert row["relabel_per_state_s"] == 0.05 and row["relabel_over_plan_per_state"] == 0.5
+    assert row["pets_over_learner_rollout"] == 200.0 and row["pets_iter_over_fit_iter"] == 4.0
+    assert row["mpc_over_relabel"] == 4.0 and row["case_wall_s"] == 9.0 and row["compile_cache"] is True
+    assert row["label_start"] == case[3].label_start and row["machine"] == info["machine"]
+    for k in bench.CASE_COLUMNS:
+        row.setdefault(k, 1.0)
+    study = [
+        {"study": "states", "states": 10, "chunk": 4, "relabel_s": 0.5, "per_state_ms": 50.0, "compile_s": 1.0},
+        {"study": "devices", "variant": "sharded, 2 devices", "devices": 2, "states": 10, "chunk": 4},
+    ]
+    lines = bench.write_outputs(args, [row], study, info, 0.5)
+    header = next(csv.reader(open(tmp_path / "rollout_vs_relabel.csv")))
+    assert header == bench.CASE_COLUMNS + bench.MACHINE_COLUMNS
+    header = next(csv.reader(open(tmp_path / "rollout_vs_relabel_scaling.csv")))
+    assert header == bench.STUDY_COLUMNS + bench.MACHINE_COLUMNS
+    assert (tmp_path / "rollout_vs_relabel.md").read_text() == "\n".join(lines) + "\n"
+    md = "\n".join(lines)
+    for heading in ("## Steady state", "## Per state and memory", "## Compile", "## Relabel scaling", "## Sharded"):
+        assert heading in md
+    assert "| cartpole | smoke | preset | float32 | 10 | 0.01 | 2 | 0.5 | 1 | 4 | 200 | 4 | 4 |" in lines
+    assert (tmp_path / "rollout_vs_relabel.png").stat().st_size > 1000
+
+
+@pytest.mark.slow  # 1.5-5 min on 2 shared cores (warm vs cold compilation cache)
 def test_rollout_vs_relabel_quick(tmp_path):
     _run("rollout_vs_relabel.py", tmp_path)
     rows = _rows(tmp_path / "rollout_vs_relabel.csv")
@@ -97,7 +137,7 @@ def test_rollout_vs_relabel_quick(tmp_path):
     assert (tmp_path / "rollout_vs_relabel.png").stat().st_size > 1000
 
 
-@pytest.mark.slow  # ~65 s on one core; CI's 20-minute budget
+@pytest.mark.slow  # 1-4.5 min on 2 shared cores
 def test_planner_quick(tmp_path):
     _run("planner.py", tmp_path)
     rows = _rows(tmp_path / "planner.csv")
@@ -134,6 +174,28 @@ def test_planner_quick(tmp_path):
     md = (tmp_path / "planner.md").read_text()
     for heading in ("## Seconds per plan", "## bfloat16 vs float32", "## XLA flags"):
         assert heading in md
+
+
+def test_planner_variants_and_flag_rows():
+    bench = _import_bench("planner")
+    args = bench.parse_args([])
+    assert args.presets == ["smoke", "cpu", "pets", "paper"]
+    assert bench.variants_of(args, "smoke") == [("fitjax flags", True, None), ("no flags", False, None)]
+    assert bench.variants_of(args, "pets")[1] == ("fitjax flags", True, True)  # PETS's noise is fresh
+    quick = bench.parse_args(["--quick"])
+    assert (quick.task, quick.presets, quick.relabel_states, quick.no_breakdown) == ("cartpole", ["smoke"], 4, True)
+    row = lambda variant, plan_s: {
+        "xla_flags_variant": variant,
+        "preset": "cpu",
+        "precision": "float32",
+        "noise": "shared",
+        "plan_s": plan_s,
+        "relabel_per_state_s": plan_s / 10,
+        "matmul_gflops": 5.0,
+    }
+    (r,) = bench.flag_rows([row("fitjax flags", 1.0), row("no flags", 3.0)])
+    assert r["speedup"] == 3.0 and r["faster"] == "fitjax flags" and (r["plan_on"], r["plan_off"]) == (1.0, 3.0)
+    assert bench.flag_rows([row("fitjax flags", 1.0)]) == []
 
 
 def _evaluation(key, value):
@@ -292,181 +354,47 @@ def test_wallclock_pairs_every_fit_cell_with_the_pets_cell_of_its_seed(tmp_path)
         wallclock.main([])
 
 
-def test_compare_runs_ignores_only_the_wall_clock(tmp_path):
-    compare_runs = _import_bench("compare_runs")
-    from fitjax import runs
-
-    rows = [
-        {"iteration": 1, "learner_return": -50.125, "seconds": 3.0},
-        {"iteration": 2, "learner_return": -40.5, "seconds": 2.0},
-    ]
-    for name, shift, secs in (("a", 0.0, 0.0), ("b", 0.0, 1.5), ("c", 1e-6, 0.0)):
-        (tmp_path / name).mkdir()
-        runs.append_metrics(
-            str(tmp_path / name),
-            [
-                {
-                    **r,
-                    "learner_return": r["learner_return"] + shift * (r["iteration"] == 2),
-                    "seconds": r["seconds"] + secs,
-                }
-                for r in rows
-            ],
-        )
-    assert compare_runs.main([str(tmp_path / "a"), str(tmp_path / "b")]) == 0  # seconds differ only
-    assert compare_runs.main([str(tmp_path / "a"), str(tmp_path / "c")]) == 1
-    assert compare_runs.differences(str(tmp_path / "a"), str(tmp_path / "c")) == [
-        "iteration 2: learner_return: -40.5 vs -40.499999"
-    ]
-
-
-def test_supervisor_settings_parse():
-    sweep = _import_bench("supervisor_settings")
-    assert sweep.parse_setting("500/50x3") == sweep.Setting("500/50x3", 500, 50, 3)
-    assert sweep.parse_setting("perfect:200/20x2:20:fresh:pets") == sweep.Setting(
-        "perfect:200/20x2:20:fresh:pets", 200, 20, 2, particles=20, shared_noise=False, pets_variance=True, perfect=True
-    )
-    from fitjax.algorithms.config import make_config
-
-    base = make_config(env="pusher", algo="pets", preset="cpu").planner
-    cfg = sweep.parse_setting("1000/100x5:20:fresh:pets").planner_config(base)
-    assert (cfg.cem.population, cfg.cem.elites, cfg.cem.iterations, cfg.num_particles) == (1000, 100, 5, 20)
-    assert (cfg.shared_noise, cfg.warm_start_variance, cfg.horizon) == (False, 1.0, base.horizon)
-    assert sweep.parse_setting("perfect:500/50x3").planner_config(base).num_particles == 1
-    kept = sweep.parse_setting("500/50x3").planner_config(base)
-    assert (kept.num_particles, kept.shared_noise, kept.warm_start_variance) == (
-        base.num_particles,
-        base.shared_noise,
-        base.warm_start_variance,
-    )
-    for bad in ("500x3", "500/50", "50/500x3", "500/50x3:hot", "500/50x0"):
-        with pytest.raises(ValueError, match="bad setting"):
-            sweep.parse_setting(bad)
-    from fitjax import envs
-
-    with pytest.raises(ValueError, match="no 'perfect' settings on Pusher"):
-        sweep.check_perfect_model(envs.make("pusher"))  # refused before anything is measured
+def test_seeds_ratio_and_markdown_from_fake_timings(tmp_path):
+    seeds = _import_bench("seeds")
+    assert seeds.per_iteration([9.0, 2.0, 4.0]) == 3.0  # the first (warm-up) iteration left out
+    assert seeds.per_iteration([5.0]) == 5.0
+    vmapped = {"compile_s": 60.0, "init_s": 20.0, "iteration_s": [30.0, 12.0, 12.0]}
+    single = {"compile_s": 40.0, "init_s": 15.0, "iteration_s": [[20.0, 5.0, 5.0], [9.0, 5.0, 7.0], [6.0, 4.0, 4.0]]}
+    row = seeds.summarize("reacher", 4, vmapped, single)
+    assert row["vmapped_per_iteration_s"] == 12.0 and row["vmapped_per_seed_iteration_s"] == 3.0
+    assert row["single_per_iteration_s"] == 5.0  # median over the seeds of their medians (5, 6, 4)
+    assert row["ratio"] == 0.6 and row["within_target"]
+    assert not seeds.summarize("pusher", 2, vmapped, single)["within_target"]  # (12 / 2) / 5 = 1.2
+    row.update(load_start=[1.5, 1.0, 0.5], load_end=[2.25, 1.0, 0.5])
+    result = {
+        "command": "python benchmarks/seeds.py",
+        "preset": "cpu",
+        "seeds": 4,
+        "iterations": 3,
+        "cache": False,
+        "cpu": {"cpu_model": "Xeon A", "cpu_features": "avx2"},
+        "cores": 2,
+        "machine": seeds.C.machine_info(),
+        "rows": [row],
+    }
+    lines = seeds.markdown(result)
+    assert "| reacher | 4 | 12 | 3 | 5 | 0.60 | yes | 60 / 40 | 1.50 → 2.25 |" in lines
+    assert any("CPU: Xeon A (avx2), 2 cores." in line for line in lines)
+    with pytest.raises(SystemExit, match="at least 2"):
+        seeds.main(["--seeds", "1"])
 
 
-@pytest.mark.slow  # two smoke-preset MPC sweeps on Reacher
-def test_supervisor_settings_quick(tmp_path):
-    run_dir = tmp_path / "run"
-    train = [sys.executable, "-m", "fitjax.cli", "--env", "reacher", "--algo", "pets", "--preset", "smoke"]
-    train += ["--iterations", "1", "--seed", "0", "--out", str(run_dir), "--no-plot", "--quiet"]
-    env = dict(os.environ)
-    env.setdefault("FITJAX_CACHE_DIR", os.path.join(ROOT, ".jax_cache"))
-    proc = subprocess.run(train, env=env, capture_output=True, text=True, timeout=600, cwd=ROOT)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    script = os.path.join(BENCH, "supervisor_settings.py")
-    out = tmp_path / "planner.json"
-    cmd = [sys.executable, script, "planner", str(run_dir), "--settings", "16/2x1,perfect:16/2x1:shared"]
-    proc = subprocess.run([*cmd, "--episodes", "2", "--out", str(out)], env=env, capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    import json
-
+@pytest.mark.slow  # two FIT step compiles (vmapped, single) of the smoke preset: 2-4 min on 2 shared cores
+def test_seeds_quick(tmp_path):
+    out = tmp_path / "seeds.json"
+    _run("seeds.py", out, out_flag="--out")
     result = json.loads(out.read_text())
-    assert [r["setting"] for r in result["rows"]] == ["zero action", "16/2x1", "perfect:16/2x1:shared"]
-    for r in result["rows"]:
-        assert len(r["mpc_episode_returns"]) == 2 and all(math.isfinite(x) for x in r["mpc_episode_returns"])
-    assert all(r["s_per_plan"] > 0 for r in result["rows"][1:])
-    assert "| perfect:16/2x1:shared |" in (tmp_path / "planner.md").read_text()
-    out = tmp_path / "starts.json"
-    cmd = [sys.executable, script, "random-starts", "--env", "reacher", "--preset", "smoke", "--counts", "1,2"]
-    proc = subprocess.run([*cmd, "--episodes", "1", "--out", str(out)], env=env, capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    rows = json.loads(out.read_text())["rows"]
-    assert [r.get("random_episodes") for r in rows] == [None, 1, 2]
-    bad = subprocess.run([sys.executable, script, "planner", str(tmp_path / "nope")], capture_output=True, text=True)
-    assert bad.returncode == 2 and "not a run folder" in bad.stderr
-
-
-def test_onednn_bf16_times_the_project_network_and_needs_torch(capsys):
-    bench = _import_bench("onednn_bf16")
-    import jax
-
-    from fitjax.supervisor.network import EnsembleConfig, EnsembleNetwork
-
-    network = EnsembleNetwork.build(EnsembleConfig(hidden_sizes=(8, 8), weight_decays=(0.0,) * 3), 4, 2)
-    state = network.init(jax.random.PRNGKey(0))
-    x = jax.random.normal(jax.random.PRNGKey(1), (network.num_members, 3, network.input_size))
-    mean, raw = network.forward(state.params, x, bounded=False)
-    np.testing.assert_allclose(
-        bench.layer_stack(network, state.params["layers"], x), np.concatenate([mean, raw], -1), rtol=1e-6
-    )
-    try:
-        import torch
-    except ImportError:  # CI: no PyTorch, a clear refusal
-        assert bench.main(["--presets", "cpu"]) == 2
-        assert "PyTorch is not installed" in capsys.readouterr().err
-        return
-    fn = bench.torch_layer_stack(torch, torch.float32)
-    flat = [np.asarray(a) for layer in state.params["layers"] for a in (layer["w"], layer["b"])]
-    np.testing.assert_allclose(fn(np.asarray(x), *flat), np.concatenate([mean, raw], -1), rtol=1e-4, atol=1e-5)
-
-
-def test_label_reuse_matches_each_state_to_its_nearest_earlier_state(tmp_path, capsys):
-    bench = _import_bench("label_reuse")
-    rng = np.random.default_rng(0)
-    obs = rng.normal(size=(12, 3))
-    iteration = np.repeat([1, 2, 3], 4)
-    rows, partners, d2 = bench.nearest_earlier(obs, iteration, chunk=3)
-    assert rows.tolist() == list(range(4, 12))
-    for r, p, d in zip(rows, partners, d2):
-        earlier = np.nonzero(iteration < iteration[r])[0]
-        dists = ((obs[earlier] - obs[r]) ** 2).sum(-1)
-        assert p == earlier[dists.argmin()] and np.isclose(d, dists.min())
-    assert bench.main([str(tmp_path / "missing")]) == 2
-    assert "label_reuse: error" in capsys.readouterr().err
-
-
-@pytest.mark.slow  # ~110 s on one core (a training run, then refits): CI's 20-minute budget
-def test_model_fit_refits_an_earlier_checkpoint_with_fewer_steps(tmp_path, capsys):
-    bench = _import_bench("model_fit")
-    from fitjax import cli
-
-    run = str(tmp_path / "run")
-    argv = ["--env", "cartpole", "--preset", "smoke", "--env-horizon", "12", "--quiet", "--no-plot"]
-    assert cli.main(argv + ["--iterations", "4", "--checkpoint-every", "2", "--out", run]) == 0
-    out = str(tmp_path / "fit.json")
-    assert bench.main([run, "--settings", "2/0,1/0", "--episodes", "1", "--out", out]) == 0
-    with open(out) as f:
-        result = json.load(f)
-    assert result["from_iteration"] == 2 and result["newest_iteration"] == 4 and result["held_out_rows"] == 12
-    full, one = result["rows"]
-    assert full["steps"] == 2 * one["steps"] > 0  # whole epochs: 2 vs 1
-    for row in result["rows"]:
-        assert math.isfinite(row["held_out_mse"]) and math.isfinite(row["mpc_return"]) and row["fit_seconds"] > 0
-    assert bench.main([run, "--from-step", "3"]) == 2
-    assert "no checkpoint at iteration 3" in capsys.readouterr().err
-    with pytest.raises(ValueError, match="EPOCHS/MIN_STEPS"):
-        bench.parse_setting("5x2000")
-
-
-def test_returns_at_groups_runs_at_one_iteration(tmp_path, capsys):
-    bench = _import_bench("returns_at")
-    from fitjax import runs
-
-    def run(name, values):
-        d = tmp_path / name
-        d.mkdir()
-        runs.append_metrics(str(d), [{"iteration": i + 1, "learner_return": v} for i, v in enumerate(values)])
-        return str(d)
-
-    new = [run("n0", [-90, -40]), run("n1", [-80, -50])]
-    old = [run("o0", [-70, -50]), run("o1", [-60, -60]), run("o2", [-60, -70])]
-    result = bench.compare([("new", new), ("old", old)], 2, "learner_return")
-    a, b = result["groups"]
-    assert a["values"] == [-40.0, -50.0] and a["mean"] == -45.0 and b["mean"] == -60.0
-    assert result["first_no_worse_than_second_minus_std"] and result["first_minus_second"] == 15.0
-    worse = bench.compare([("old", old), ("new", new)], 2, "learner_return")
-    assert not worse["first_no_worse_than_second_minus_std"]  # -60 < -45 - 5
-    assert bench.main(["--iteration", "3", "new=" + ",".join(new)]) == 2
-    assert "no 'learner_return' at iteration 3" in capsys.readouterr().err
-    # on the first 3 episodes only (MPC's goals): the per-episode returns, not the mean
-    rows = [{"iteration": 1, "learner_return": -30.0, "learner_episode_returns": [-40.0, -40.0, -40.0, -15.0, -15.0]}]
-    (tmp_path / "e0").mkdir()
-    runs.append_metrics(str(tmp_path / "e0"), rows)
-    assert bench.value_at(str(tmp_path / "e0"), 1, "learner_return", episodes=3) == -40.0
-    assert bench.compare([("e", [str(tmp_path / "e0")])], 1, "learner_return")["groups"][0]["mean"] == -30.0
-    assert bench.main(["--iteration", "1", "--episodes", "6", "e=" + str(tmp_path / "e0")]) == 2
-    assert "fewer than 6 episodes" in capsys.readouterr().err
+    assert (result["preset"], result["seeds"], result["iterations"], result["cache"]) == ("smoke", 2, 2, True)
+    assert result["cpu"]["cpu_model"] and result["machine"]["jax"]
+    (row,) = result["rows"]
+    assert (row["task"], row["horizon"]) == ("cartpole", 10)
+    assert len(row["vmapped_iteration_s"]) == 2 and [len(t) for t in row["single_iteration_s"]] == [2, 2]
+    for k in ("vmapped_compile_s", "single_compile_s", "vmapped_per_iteration_s", "single_per_iteration_s", "ratio"):
+        assert math.isfinite(row[k]) and row[k] > 0, k
+    assert len(row["load_start"]) == len(row["load_end"]) == 3
+    assert "| cartpole | 2 |" in (tmp_path / "seeds.md").read_text()

@@ -547,7 +547,7 @@ def test_action_clipping_like_ctrlrange(jitted, name):
 def test_reset_distributions(envs_by_name):
     n = 4000
     keys = jax.random.split(jax.random.PRNGKey(8), n)
-    sample = lambda env: jax.jit(jax.vmap(env._reset_qpos_qvel))(keys)
+    sample = lambda env: jax.jit(jax.vmap(env.initial_qpos_qvel))(keys)
     # Reacher: arm at zero, goal (0, 0.25, 0) + N(0, 0.1^2).
     qpos, qvel = map(np.asarray, sample(envs_by_name["reacher"]))
     assert np.all(qpos[:, :7] == 0) and np.all(qvel == 0)

@@ -36,7 +36,8 @@ def fit_run(short_env):
     """Three jitted FIT steps on a short Cartpole, counting traces."""
     traces = []
     cfg = _config()
-    init, step = make_fit(cfg, short_env)
+    algorithm = make_fit(cfg, short_env)
+    init, step = algorithm
 
     def counted(state):
         traces.append(1)
@@ -48,16 +49,27 @@ def fit_run(short_env):
     for _ in range(3):
         state, metrics = step_jit(state)
         history.append(jax.device_get(metrics))
-    return {"cfg": cfg, "init": init, "step": step, "s0": s0, "state": state, "metrics": history, "traces": traces}
+    return {
+        "cfg": cfg,
+        "algorithm": algorithm,
+        "init": init,
+        "step": step,
+        "s0": s0,
+        "state": state,
+        "metrics": history,
+        "traces": traces,
+    }
 
 
 def test_step_compiles_once_and_fills_the_aggregate(short_env, fit_run):
     state, history = fit_run["state"], fit_run["metrics"]
-    assert int(fit_run["s0"].transitions.size) == HORIZON  # the random start
+    assert int(fit_run["s0"].supervisor.transitions.size) == HORIZON  # the random start
     assert len(fit_run["traces"]) == 1
     assert [int(m["dataset_size"]) for m in history] == [HORIZON, 2 * HORIZON, 3 * HORIZON]
     assert [int(m["label_cem_iterations"]) for m in history] == [fit_run["cfg"].planner.labels.iterations] * 3
-    assert int(state.transitions.size) == 4 * HORIZON
+    assert int(state.supervisor.transitions.size) == 4 * HORIZON
+    # the aggregate records the iteration of each row
+    np.testing.assert_array_equal(state.dagger.data["iteration"][: 3 * HORIZON], np.repeat([1, 2, 3], HORIZON))
     assert not bool(history[-1]["overflowed"]) and not bool(history[-1]["nonfinite"])
     # the history holds the learner that collected each iteration's states
     w_hist = jax.tree.leaves(state.learner_history)[0]
@@ -75,7 +87,10 @@ def test_scan_equals_repeated_steps(fit_run):
     step = fit_run["step"]
     _, hist = jax.jit(lambda s: jax.lax.scan(lambda c, _: step(c), s, None, length=3))(fit_run["s0"])
     np.testing.assert_allclose(
-        hist["learner_return"], [m["learner_return"] for m in fit_run["metrics"]], rtol=1e-4, atol=1e-3
+        hist["collection_return"], [m["collection_return"] for m in fit_run["metrics"]], rtol=1e-4, atol=1e-3
+    )
+    np.testing.assert_allclose(
+        hist["learner/train_loss"], [m["learner/train_loss"] for m in fit_run["metrics"]], rtol=1e-4, atol=1e-6
     )
 
 
@@ -94,7 +109,9 @@ def test_regret_of_a_fit_run(short_env, fit_run):
     assert np.all(np.isfinite(r["supervisor_convergence"]))
     assert "applicable" in r["theorem1"] and r["theorem1"]["reason"]
     # the labeller is the ensemble before the last retrain, not the retrained one
-    assert not np.allclose(jax.tree.leaves(state.labeller.params)[0], jax.tree.leaves(state.ensemble.params)[0])
+    labeller, current = state.labeller.ensemble.params, state.supervisor.ensemble.params
+    assert not np.allclose(jax.tree.leaves(labeller)[0], jax.tree.leaves(current)[0])
+    assert state.labeller.transitions is None and state.labeller.ensemble.opt_state is None
     with pytest.raises(ValueError, match="at least 2"):
         compute_regret(fit_run["cfg"], short_env, fit_run["s0"], jax.random.PRNGKey(0))
 
@@ -134,34 +151,43 @@ def test_warm_started_labels_and_their_regret(short_env, fit_run, start, take):
 
 def test_evaluation_protocol(short_env):
     """theta_{i+1} every eval_every iterations and psi_{i+1} every eval_supervisor_every (and
-    both after the last), on episodes fixed per run: the same for FIT and PETS of one seed."""
+    both after the last), on episodes fixed per run: the same for FIT and PETS of one seed. The
+    evaluations are pure functions of the state, outside the step."""
     from fitjax.algorithms import evaluation
 
     cfg = _config(iterations=3, eval_every=2, eval_episodes=4, eval_supervisor_every=2, eval_supervisor_episodes=2)
-    init, step = make_fit(cfg, short_env)
-    step_jit = jax.jit(step)
-    s0 = jax.jit(init)(jax.random.PRNGKey(4))
-    s, rows = s0, []
-    for _ in range(3):
-        s, m = step_jit(s)
-        rows.append(jax.device_get(m))
-    due = [np.isfinite(float(m["learner_return"])) for m in rows]
-    assert due == [False, True, True]  # iteration 2, then the last
-    assert [np.isfinite(float(m["supervisor_return"])) for m in rows] == [False, True, True]
-    assert all(np.isfinite(float(m["collection_return"])) for m in rows)
-    m = rows[1]
-    assert m["learner_episode_returns"].shape == (4,) and m["supervisor_episode_returns"].shape == (2,)
-    np.testing.assert_allclose(m["learner_return"], np.mean(m["learner_episode_returns"]), rtol=1e-6)
-    assert 0.0 <= float(m["learner_success_rate"]) <= 1.0 and float(m["learner_final_distance"]) >= 0
+    algorithm = make_fit(cfg, short_env)
+    assert [(e.who, e.every, e.episodes) for e in algorithm.evaluations] == [("learner", 2, 4), ("supervisor", 2, 2)]
+    learner_eval, supervisor_eval = algorithm.evaluations
+    assert [learner_eval.is_due(i, 3) for i in (1, 2, 3)] == [False, True, True]  # iteration 2, then the last
+    step_jit = jax.jit(algorithm.step)
+    s0 = jax.jit(algorithm.init)(jax.random.PRNGKey(4))
+    s, _ = step_jit(s0)
+    s, m = step_jit(s)
+    assert "learner_return" not in m  # the step does not evaluate
+    evaluated = jax.device_get(jax.jit(algorithm.evaluate)(s))
+    assert evaluated["learner_episode_returns"].shape == (4,) and evaluated["supervisor_episode_returns"].shape == (2,)
+    np.testing.assert_allclose(evaluated["learner_return"], np.mean(evaluated["learner_episode_returns"]), rtol=1e-6)
+    assert 0.0 <= float(evaluated["learner_success_rate"]) <= 1.0 and float(evaluated["learner_final_distance"]) >= 0
     np.testing.assert_array_equal(s.eval_key, s0.eval_key)  # one set of episodes per run
     # the learner's episodes are the ones its evaluation reports
     learner = make_learner_for(cfg, short_env)
     traj = evaluation.policy_episodes(
         short_env, learner.act, s.learner.params, evaluation.reset_keys(s.eval_key, 4), jax.random.PRNGKey(0)
     )
-    np.testing.assert_allclose(traj.returns, rows[2]["learner_episode_returns"], rtol=1e-5)
-    pets_init, _ = make_pets(dataclasses.replace(cfg, algo="pets"), short_env)
-    np.testing.assert_array_equal(jax.jit(pets_init)(jax.random.PRNGKey(4)).eval_key, s0.eval_key)
+    np.testing.assert_allclose(traj.returns, evaluated["learner_episode_returns"], rtol=1e-5)
+    # the supervisor's evaluation episodes are a prefix of the learner's goals
+    sup_traj = evaluation.controller_episodes(
+        lambda r, k: algorithm.supervisor.episode(s.supervisor, r, k),
+        evaluation.reset_keys(s.eval_key, 2),
+        jax.random.split(jax.random.fold_in(s.eval_key, s.iteration))[1],
+    )
+    np.testing.assert_allclose(sup_traj.returns, evaluated["supervisor_episode_returns"], rtol=1e-5)
+    np.testing.assert_allclose(sup_traj.obs[:, 0], traj.obs[:2, 0])
+    pets = make_pets(dataclasses.replace(cfg, algo="pets"), short_env)
+    assert [e.who for e in pets.evaluations] == ["pets"]
+    np.testing.assert_array_equal(jax.jit(pets.init)(jax.random.PRNGKey(4)).eval_key, s0.eval_key)
+    assert make_fit(_config(eval_every=0, eval_supervisor_every=0), short_env).evaluations == ()
 
 
 def make_learner_for(cfg, env):
@@ -171,38 +197,42 @@ def make_learner_for(cfg, env):
 
 
 def test_vmap_over_seeds(short_env):
-    init, step = make_fit(_config(), short_env)
-    states = jax.jit(jax.vmap(init))(jax.random.split(jax.random.PRNGKey(1), 2))
-    states, metrics = jax.jit(jax.vmap(step))(states)
-    assert metrics["learner_return"].shape == (2,)
-    assert np.all(np.isfinite(metrics["learner_return"]))
+    algorithm = make_fit(_config(), short_env)
+    states = jax.jit(jax.vmap(algorithm.init))(jax.random.split(jax.random.PRNGKey(1), 2))
+    states, metrics = jax.jit(jax.vmap(algorithm.step))(states)
+    assert metrics["collection_return"].shape == (2,)
+    evaluated = jax.jit(jax.vmap(algorithm.evaluate))(states)
+    assert evaluated["learner_return"].shape == (2,) and np.all(np.isfinite(evaluated["learner_return"]))
     # different seeds, different data
     assert not np.allclose(states.dagger.data["obs"][0], states.dagger.data["obs"][1])
     assert np.all(np.asarray(states.iteration) == 1)
 
 
-def test_supervisor_evaluation_and_beta_mixing(short_env):
-    cfg = _config(eval_supervisor_every=2, beta=0.5)
+def test_beta_mixing_executes_supervisor_actions(short_env):
+    """beta = 1: every collected action is the supervisor's own plan, not the learner's."""
+    cfg = _config(beta=1.0)
     init, step = make_fit(cfg, short_env)
-    step_jit = jax.jit(step)
-    s = jax.jit(init)(jax.random.PRNGKey(4))
-    s, m1 = step_jit(s)
-    s, m2 = step_jit(s)
-    assert np.isnan(float(m1["supervisor_return"]))  # iteration 1 is not evaluated
-    assert np.isfinite(float(m2["supervisor_return"]))  # iteration 2 is
+    s0 = jax.jit(init)(jax.random.PRNGKey(4))
+    s, m = jax.jit(step)(s0)
+    learner_actions = np.zeros((HORIZON, 2))  # the initial linear learner acts 0
+    executed = np.asarray(s.supervisor.transitions.data["action"][HORIZON : 2 * HORIZON])
+    assert not np.allclose(executed, learner_actions)
+    assert np.isfinite(float(m["collection_return"]))
 
 
 def test_pets_iteration(short_env):
     cfg = make_config(env="cartpole", preset="smoke", algo="pets", iterations=2)
-    init, step = make_pets(cfg, short_env)
-    s = jax.jit(init)(jax.random.PRNGKey(5))
-    step_jit = jax.jit(step)
+    pets = make_pets(cfg, short_env)
+    s = jax.jit(pets.init)(jax.random.PRNGKey(5))
+    step_jit = jax.jit(pets.step)
     s, m = step_jit(s)
     assert int(m["model_size"]) == 2 * HORIZON
     assert np.isfinite(float(m["collection_return"]))
-    assert np.isnan(float(m["pets_return"]))  # evaluated every 10 and after the last (2)
+    (evaluation,) = pets.evaluations
+    assert evaluation.who == "pets" and not evaluation.is_due(1, 2) and evaluation.is_due(2, 2)
     s, m = step_jit(s)
-    assert np.isfinite(float(m["pets_return"])) and m["pets_episode_returns"].shape == (3,)
+    evaluated = jax.jit(evaluation.evaluate)(s)
+    assert np.isfinite(float(evaluated["pets_return"])) and evaluated["pets_episode_returns"].shape == (3,)
 
 
 def test_several_random_start_rollouts(short_env):
@@ -212,9 +242,10 @@ def test_several_random_start_rollouts(short_env):
         cfg = _config(algo=algo, random_rollouts=3)
         init, step = make(cfg, short_env)
         s = jax.jit(init)(jax.random.PRNGKey(6))
-        assert int(s.transitions.size) == 3 * HORIZON
-        assert s.transitions.capacity == (3 + cfg.iterations) * HORIZON
-        actions = np.asarray(s.transitions.data["action"][: 3 * HORIZON])
+        data = s.supervisor.transitions
+        assert int(data.size) == 3 * HORIZON
+        assert data.capacity == (3 + cfg.iterations) * HORIZON
+        actions = np.asarray(data.data["action"][: 3 * HORIZON])
         assert len(np.unique(actions.round(5))) > 2 * HORIZON  # random, not repeated
         s, m = jax.jit(step)(s)
         assert int(m["model_size"]) == 4 * HORIZON
@@ -227,7 +258,7 @@ def test_supervisor_rollouts_join_the_model_data_only(short_env):
     cfg = _config(supervisor_rollouts_every=2, iterations=4)
     init, step = make_fit(cfg, short_env)
     s0 = jax.jit(init)(jax.random.PRNGKey(0))
-    assert s0.transitions.capacity == (1 + 4 + 2) * HORIZON
+    assert s0.supervisor.transitions.capacity == (1 + 4 + 2) * HORIZON
     traces = []
     step_jit = jax.jit(lambda state: (traces.append(1), step(state))[1])
     s1, m1 = step_jit(s0)
@@ -241,15 +272,14 @@ def test_supervisor_rollouts_join_the_model_data_only(short_env):
     ref = ref_step(ref_step(jax.jit(ref_init)(jax.random.PRNGKey(0)))[0])[0]
     np.testing.assert_allclose(s2.dagger.data["obs"], ref.dagger.data["obs"], atol=1e-5)
     np.testing.assert_allclose(s2.dagger.data["label"], ref.dagger.data["label"], atol=1e-4)
-    np.testing.assert_allclose(
-        s2.transitions.data["obs"][: 3 * HORIZON], ref.transitions.data["obs"][: 3 * HORIZON], atol=1e-5
-    )
+    data, ref_data = s2.supervisor.transitions.data, ref.supervisor.transitions.data
+    np.testing.assert_allclose(data["obs"][: 3 * HORIZON], ref_data["obs"][: 3 * HORIZON], atol=1e-5)
     rows = slice(3 * HORIZON, 4 * HORIZON)  # the supervisor's episode, after the learner's
-    supervisor_actions = np.asarray(s2.transitions.data["action"][rows])
+    supervisor_actions = np.asarray(data["action"][rows])
     assert not np.allclose(supervisor_actions, np.asarray(s2.dagger.data["label"][HORIZON : 2 * HORIZON]))
     assert np.all(np.abs(supervisor_actions) <= short_env.action_high + 1e-5)
-    obs = np.asarray(s2.transitions.data["obs"][rows])
-    nxt = np.asarray(s2.transitions.data["next_obs"][rows])
+    obs = np.asarray(data["obs"][rows])
+    nxt = np.asarray(data["next_obs"][rows])
     np.testing.assert_allclose(obs[1:], nxt[:-1], rtol=0, atol=0)  # one contiguous episode
     assert np.isfinite(float(m2["supervisor_rollout_return"]))
     with pytest.raises(ValueError, match="supervisor_rollouts_every applies to FIT only"):
@@ -294,7 +324,7 @@ def test_label_schedule_follows_the_label_learner_gap(short_env):
     np.testing.assert_allclose(always_far.dagger.data["label"], reference.dagger.data["label"], atol=1e-5)
     gaps = [float(r["label_learner_gap"]) for r in far_rows]
     np.testing.assert_allclose(gaps, [r["label_learner_gap"] for r in ref_rows], rtol=1e-4)
-    assert bool(always_far.labelled_far) and not bool(always_far.label_gap_was_small)
+    assert bool(always_far.supervisor.labelled_far) and not bool(always_far.supervisor.label_gap_was_small)
 
     # a threshold just above gap_1 (or gap_0, if that is not larger): the iteration after the
     # first gap below it is the first near one, and the schedule stays near from then on
@@ -303,14 +333,14 @@ def test_label_schedule_follows_the_label_learner_gap(short_env):
     else:
         threshold, expected = 1.01 * gaps[0], [2, 1, 1]
     switch, switch_rows, _ = _run(scheduled(threshold), short_env)
-    assert budgets(switch_rows) == expected and bool(switch.label_gap_was_small)
+    assert budgets(switch_rows) == expected and bool(switch.supervisor.label_gap_was_small)
     rows = slice(0, expected.count(2) * HORIZON)
     np.testing.assert_allclose(switch.dagger.data["label"][rows], reference.dagger.data["label"][rows], atol=1e-5)
     # psi_N relabels S_N with the budget that labelled it, far (always_far) or near (switch)
     assert (
         compute_regret(scheduled(1e-9), short_env, always_far, jax.random.PRNGKey(0))["supervisor_convergence"][-1] == 0
     )
-    assert not bool(switch.labelled_far)  # ... and compute_regret reads that from the state
+    assert not bool(switch.labeller.labelled_far)  # ... and compute_regret reads that from the labeller
 
     with pytest.raises(ValueError, match="label_schedule_iterations applies to FIT only"):
         _config(algo="pets", planner=dataclasses.replace(_config().planner, label_schedule_iterations=2))
@@ -347,10 +377,15 @@ def test_learner_improves_from_random_start():
 
     env = envs.make("reacher", horizon=50)
     cfg = make_config(env="reacher", preset="smoke", learner="linear", iterations=6, eval_supervisor_every=0)
-    init, step = make_fit(cfg, env)
-    s = jax.jit(init)(jax.random.PRNGKey(0))
-    _, hist = jax.jit(lambda s: jax.lax.scan(lambda c, _: step(c), s, None, length=6))(s)
-    learner = np.asarray(hist["learner_return"])
+    algorithm = make_fit(cfg, env)
+    s = jax.jit(algorithm.init)(jax.random.PRNGKey(0))
+
+    def iteration(state, _):
+        state, _ = algorithm.step(state)
+        return state, algorithm.evaluate(state)["learner_return"]
+
+    _, learner = jax.jit(lambda s: jax.lax.scan(iteration, s, None, length=6))(s)
+    learner = np.asarray(learner)
     random_start = float(
         rollout(env, uniform_random_policy(env), None, jax.random.PRNGKey(1), num_envs=4).returns.mean()
     )
@@ -387,42 +422,22 @@ def test_grown_state_continues_like_a_longer_run(short_env, algo):
         short, m_short = step_s(short)
         long, m_long = step_l(long)
         _assert_trees_close(m_short, m_long, "metrics")  # capacity-independent iterations
-    grown = grow_state(short, long_cfg, short_env)
+    like = state_shapes(long_cfg, short_env)
+    grown = grow_state(short, like)
     _assert_trees_close(grown, long, "state")
-    assert jax.tree.structure(grown) == jax.tree.structure(state_shapes(long_cfg, short_env))
+    assert jax.tree.structure(grown) == jax.tree.structure(like)
     for _ in range(2):
         grown, m_grown = step_l(grown)
         long, m_long = step_l(long)
         _assert_trees_close(m_grown, m_long, "metrics")
     _assert_trees_close(grown, long, "state")
     assert step_l._cache_size() == 1  # the grown state has exactly the longer run's shapes
-    assert grow_state(long, long_cfg, short_env) is long  # nothing to grow
-    with pytest.raises(ValueError, match="cannot shrink"):
-        grow_state(long, short_cfg, short_env)
+    with pytest.raises(ValueError, match="cannot grow"):
+        grow_state(long, state_shapes(short_cfg, short_env))
     other = (
         dataclasses.replace(long_cfg, learner=dataclasses.replace(long_cfg.learner, kind="mlp"))
         if algo == "fit"
         else dataclasses.replace(long_cfg, ensemble=dataclasses.replace(long_cfg.ensemble, hidden_sizes=(8, 8)))
     )
-    with pytest.raises(ValueError, match="more than its iteration count"):
-        grow_state(short, other, short_env)
-
-
-def test_checkpoint_from_before_the_later_fields_restores_with_them_filled_in(tmp_path, short_env, fit_run):
-    """A checkpoint written before the label schedule's two state fields existed restores (with
-    them zero, as init sets them), also into a run extended to more iterations."""
-    from fitjax.algorithms.fit import FitState
-    from fitjax.runs import checkpoint
-    from fitjax.runs.restore import LATER_FIELDS, restore_latest, state_shapes
-
-    state, later = fit_run["state"], LATER_FIELDS[FitState]
-    written_before = {f.name: getattr(state, f.name) for f in dataclasses.fields(state) if f.name not in later}
-    d = str(tmp_path / "ckpt")
-    checkpoint.save(d, 3, written_before)
-    restored, step, skipped = restore_latest(d, fit_run["cfg"], short_env)
-    assert (step, skipped) == (3, []) and isinstance(restored, FitState)
-    _assert_trees_close(restored, state.replace(**{name: np.zeros((), bool) for name in later}), "state")
-    longer = dataclasses.replace(fit_run["cfg"], iterations=5)
-    grown, _, _ = restore_latest(d, longer, short_env, previous_iterations=(3,))
-    assert jax.tree.structure(grown) == jax.tree.structure(state_shapes(longer, short_env))
-    assert int(grown.dagger.size) == int(state.dagger.size)
+    with pytest.raises(ValueError, match="does not match the configuration"):
+        grow_state(short, state_shapes(other, short_env))

@@ -15,7 +15,7 @@ import pytest
 from fitjax import cli, runs
 from fitjax.runs import loggers
 
-SMALL = ["--env", "cartpole", "--preset", "smoke", "--env-horizon", "12", "--eval-every", "2", "--quiet"]
+SMALL = ["--env", "toy_env:PointMass", "--preset", "smoke", "--env-option", "horizon=8", "--eval-every", "2", "--quiet"]
 
 
 def _events(run_dir):

@@ -1,4 +1,5 @@
-"""Regret analysis: OGD vs Theorem 1 on synthetic strongly convex problems, θ* in hindsight."""
+"""Regret analysis: OGD vs Theorem 1 on synthetic strongly convex problems, θ* in hindsight,
+and the regret of FIT runs (any supervisor) from their state and run folder."""
 
 import functools
 
@@ -6,9 +7,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from flax import struct
 
+from fitjax.algorithms.config import make_config
 from fitjax.analysis import regret as R
 from fitjax.learners import LearnerConfig, linear_apply, make_learner
+from toy_env import PointMass
 
 N, T, O, A = 300, 48, 3, 2
 TEACHER = {"W": np.array([[0.5, -0.3, 0.2], [0.1, 0.4, -0.6]], np.float32), "b": np.array([0.3, -0.2], np.float32)}
@@ -369,3 +373,185 @@ def test_strong_convexity_reports_a_degenerate_design():
     flat = R.strong_convexity(states, np.ones((5, 30)))
     assert flat["alpha"] == 0.0 and flat["degenerate_iterations"] == 5
     assert R.strong_convexity(states, np.ones((5, 30)), ridge=0.5)["alpha"] == 0.5
+
+
+# ---------------------------------------------------------------------- the regret of a FIT run
+# FIT runs on the 2-D point mass (tests/toy_env.py): with a toy supervisor whose labels have a
+# known form, and with the PETS supervisor of the smoke preset.
+RUN_HORIZON, NOISE = 8, 0.01
+
+
+@struct.dataclass
+class GainState:
+    gain: jax.Array  # psi_i(s) = -gain s + 0.5 mean_t(learner action) + NOISE eps(key)
+    observed: jax.Array  # transitions observed
+
+
+class GainSupervisor:
+    """A protocol supervisor with no planner: a proportional controller whose gain grows by
+    0.2 per update; a label depends on its state, the trajectory's learner actions and its key."""
+
+    def init(self, key, capacity):
+        del key, capacity
+        return GainState(gain=jnp.float32(0.2), observed=jnp.zeros((), jnp.int32))
+
+    def label(self, state, obs, actions, keys):
+        context = 0.5 * jnp.mean(actions, axis=1, keepdims=True)  # [R, 1, A]: the trajectory's
+        noise = jax.vmap(jax.vmap(lambda k: jax.random.normal(k, (obs.shape[-1],))))(keys)
+        return state, -state.gain * obs + context + NOISE * noise, {"label_gain": state.gain}
+
+    def labeller(self, state):
+        return state
+
+    def observe(self, state, trajectories):
+        return state.replace(observed=state.observed + trajectories.obs.shape[0] * trajectories.obs.shape[1])
+
+    def update(self, state, key):
+        del key
+        return state.replace(gain=state.gain + 0.2), {}
+
+    def act(self, state, obs, key):
+        del key
+        return jnp.clip(-state.gain * obs, -1.0, 1.0)
+
+    def episode(self, state, reset_key, key):
+        from fitjax.core.rollout import episode_from
+
+        return episode_from(RUN_ENV, lambda s, o, k: self.act(s, o, k), state, reset_key, key)
+
+
+RUN_ENV = PointMass(horizon=RUN_HORIZON)
+
+
+def _run_config(**kw):
+    kw.setdefault("iterations", 3)
+    kw.setdefault("eval_supervisor_every", 0)
+    kw.setdefault("learner", "linear")
+    return make_config(env="cartpole", preset="smoke", **kw)
+
+
+def _fit_run(cfg, supervisor=None, iterations=3):
+    from fitjax.algorithms.fit import make_fit
+
+    algorithm = make_fit(cfg, RUN_ENV, supervisor=supervisor)
+    state = jax.jit(algorithm.init)(jax.random.PRNGKey(0))
+    step = jax.jit(algorithm.step)
+    for _ in range(iterations):
+        state, _ = step(state)
+    return algorithm, state
+
+
+def _regret(cfg, state, **kw):
+    from fitjax.analysis.run_regret import compute_regret
+
+    return compute_regret(cfg, RUN_ENV, state, jax.random.PRNGKey(0), **kw)
+
+
+@pytest.fixture(scope="module")
+def gain_run():
+    cfg = _run_config(rollouts_per_iteration=2)
+    return cfg, *_fit_run(cfg, GainSupervisor())
+
+
+def test_regret_of_a_run_with_any_supervisor(gain_run):
+    cfg, _, state = gain_run
+    assert float(state.labeller.gain) == pytest.approx(0.6) and float(state.supervisor.gain) == pytest.approx(0.8)
+    per_it = 2 * RUN_HORIZON
+    obs = np.asarray(state.dagger.data["obs"][: 3 * per_it]).reshape(3, per_it, -1)
+    norms = np.linalg.norm(obs, axis=-1).mean(1)
+    for take in (None, 5):
+        r = _regret(cfg, state, supervisor=GainSupervisor(), states_per_iteration=take, noise_floor_states=4)
+        assert r["iterations"] == 3 and r["n"] == [1, 2, 3] and r["states_per_iteration"] == (take or per_it)
+        regret_n = np.cumsum(r["loss_theta_i"]) - r["hindsight_loss"]
+        np.testing.assert_allclose(r["regret"], regret_n, rtol=1e-5, atol=1e-6)
+        # psi_N (gain 0.6) relabels with the keys and learner actions of training: the
+        # context and the noise cancel, f_i = |g_N - g_i| E||s||, and f_N is 0 (up to rounding:
+        # XLA reduces the trajectory's mean action in another order outside the step)
+        f = np.asarray(r["supervisor_convergence"])
+        assert f[-1] < 1e-6
+        if take is None:
+            np.testing.assert_allclose(f, np.abs(0.6 - np.array([0.2, 0.4, 0.6])) * norms, rtol=1e-4, atol=1e-7)
+        # with other keys only the noise differs: E||NOISE (eps - eps')|| ~ NOISE sqrt(pi)
+        floor = np.asarray(r["label_noise_floor"])
+        assert r["noise_floor_states_per_iteration"] == 4
+        assert np.all(floor > 0.1 * NOISE) and np.all(floor < 5 * NOISE)
+        assert "applicable" in r["theorem1"] and r["theorem1"]["reason"]
+    with pytest.raises(ValueError, match="at least 2"):
+        _regret(cfg, state.replace(iteration=jnp.int32(1)), supervisor=GainSupervisor())
+
+
+def test_regret_of_a_pets_supervised_run():
+    """PETS: psi_N is the ensemble that labelled S_N, before the last update, and relabels S_N
+    with its planner and S_N's keys (f_N == 0), while other keys give other labels."""
+    from fitjax.supervisor import row_keys
+
+    cfg = _run_config(iterations=2, learner="mlp")
+    algorithm, state = _fit_run(cfg, iterations=2)
+    sup = algorithm.supervisor
+    r = _regret(cfg, state)
+    assert r["n"] == [1, 2] and "theorem1" not in r  # the MLP's hindsight is trained
+    assert r["supervisor_convergence"][-1] == 0.0 and r["supervisor_convergence"][0] > 0.0
+    assert np.all(np.asarray(r["label_noise_floor"]) > 0)
+    first_leaf = lambda s: jax.tree.leaves(s.ensemble.params)[0]
+    assert not np.allclose(first_leaf(state.labeller), first_leaf(state.supervisor))
+    # S_N's stored labels are psi_N's planner on its model with S_N's keys
+    obs = state.dagger.data["obs"][RUN_HORIZON : 2 * RUN_HORIZON][None]
+    keys = row_keys(state.label_key, RUN_HORIZON + jnp.arange(RUN_HORIZON))[None]
+    labels = sup.planner.label_trajectories(sup.model(state.labeller), obs, jnp.zeros((1, RUN_HORIZON, 2)), keys)
+    np.testing.assert_array_equal(labels[0], state.dagger.data["first_label"][RUN_HORIZON : 2 * RUN_HORIZON])
+
+
+def test_analyse_and_evaluate_a_run_folder(tmp_path, gain_run):
+    """A run folder trained with its own task and supervisor: the regret and the evaluation
+    restore it with those parts and use the supervisor's protocol functions."""
+    import json
+    import os
+
+    from fitjax import runs
+    from fitjax.analysis import evaluate_run, run_regret
+
+    cfg = _run_config(iterations=2, eval_every=1, eval_episodes=2)
+    out = str(tmp_path / "run")
+    parts = {"env": RUN_ENV, "supervisor": GainSupervisor()}
+    runs.train(cfg, out, progress=False, plot=False, checkpoint_every=2, **parts)
+    r = run_regret.analyse_run(out, noise_floor_states=2, **parts)
+    assert r["iterations"] == 2 and r["supervisor_convergence"][-1] < 1e-6
+    with open(os.path.join(out, "regret.json")) as f:
+        assert json.load(f)["regret"] == r["regret"]
+    assert os.path.exists(os.path.join(out, "regret.png"))
+
+    result = evaluate_run.evaluate_run(out, episodes=3, supervisor_episodes=2, success_radius=0.5, **parts)
+    assert result["iteration"] == 2 and result["learner"]["episodes"] == 3 and result["supervisor"]["episodes"] == 2
+    # the supervisor's episodes are its own controller's (gain 0.6 after two updates)
+    sup_state = GainState(gain=jnp.float32(0.6), observed=jnp.zeros((), jnp.int32))
+    for who in ("learner", "supervisor"):
+        assert 0.0 <= result[who]["final_distance_mean"] <= result[who]["final_distance_max"]
+    from fitjax.algorithms import evaluation
+
+    resets = evaluation.reset_keys(evaluation.evaluation_key(jax.random.PRNGKey(1000)), 3)[:2]
+    _, sup_key = jax.random.split(jax.random.fold_in(evaluation.evaluation_key(jax.random.PRNGKey(1000)), 1))
+    own = evaluation.controller_episodes(lambda rk, k: GainSupervisor().episode(sup_state, rk, k), resets, sup_key)
+    np.testing.assert_allclose(result["supervisor"]["episode_returns"], np.asarray(own.returns), rtol=1e-6)
+    with open(os.path.join(out, "evaluation.json")) as f:
+        assert json.load(f)["supervisor"] == result["supervisor"]
+    assert "supervisor: return" in evaluate_run.format_result(result)
+
+
+def test_pets_run_folders_are_refused_before_restoring(tmp_path, capsys):
+    import dataclasses
+    import json
+    import os
+
+    from fitjax.analysis import evaluate_run, run_regret
+
+    out = tmp_path / "pets"
+    out.mkdir()
+    config = dataclasses.asdict(_run_config(algo="pets"))
+    (out / "config.json").write_text(json.dumps({"config": config, "seed": 0}))
+    with pytest.raises(ValueError, match="regret is defined for FIT runs"):
+        run_regret.analyse_run(str(out))
+    assert run_regret.main([str(out)]) == 2 and "FIT runs" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="nothing to evaluate: a PETS run has no learner"):
+        evaluate_run.evaluate_run(str(out), episodes=3)
+    assert run_regret.main([str(tmp_path / "none")]) == 2 and "not a run folder" in capsys.readouterr().err
+    assert not os.path.exists(out / "regret.json")

@@ -1,7 +1,9 @@
-"""The Table 1 study: cells, skipping finished ones, rendering from compact results."""
+"""The Table 1 study: cells, jobs of vmapped seeds, skipping finished ones, rendering from compact results."""
 
 import dataclasses
+import functools
 import json
+import multiprocessing
 import os
 import shutil
 
@@ -10,6 +12,7 @@ import pytest
 
 from fitjax import runs, study
 from fitjax.algorithms.config import make_config
+from fitjax.runs import checkpoint
 
 
 def test_cells_of_the_full_study():
@@ -17,31 +20,126 @@ def test_cells_of_the_full_study():
     names = [c.name for c in cells]
     assert len(cells) == 18 and len(set(names)) == 18
     assert names[:3] == ["reacher-fit-linear-s0", "reacher-fit-mlp-s0", "reacher-pets-s0"]
-    argv = cells[0].train_argv("cpu", 100, "runs/x", 30)
-    assert argv[argv.index("--learner") + 1] == "linear" and "--regret" in argv
-    assert "--regret" not in cells[2].train_argv("cpu", 100, "runs/x", 30)
     # a FIT variant's study: its PETS cells are the main study's
     variant = study.make_cells(["pusher"], ["mlp"], [0], pets=False)
     assert [c.name for c in variant] == ["pusher-fit-mlp-s0"]
-    argv = variant[0].train_argv("cpu", 100, "runs/x", 30, ["--supervisor-rollouts-every", "5"])
-    assert argv[-2:] == ["--supervisor-rollouts-every", "5"]
-    assert study.build_parser().parse_args(["table1", "--no-pets"]).no_pets
+    args = study.build_parser().parse_args(["table1", "--no-pets", "--seeds-per-job", "2"])
+    assert args.no_pets and args.seeds_per_job == 2
+    assert study.build_parser().parse_args(["table1"]).seeds_per_job is None
 
 
-def test_pets_cells_start_first_within_a_seed():
+def test_a_group_of_seeds_is_one_job_pets_groups_first(tmp_path):
     cells = study.make_cells(["reacher", "pusher"], ["linear", "mlp"], [1, 0])
-    names = [c.name for c in study.start_order(cells)]
+    jobs = study.make_jobs(cells, str(tmp_path))
+    assert [j.name for j in jobs] == [
+        "reacher-pets-s{0,1}",
+        "pusher-pets-s{0,1}",
+        "reacher-fit-linear-s{0,1}",
+        "reacher-fit-mlp-s{0,1}",
+        "pusher-fit-linear-s{0,1}",
+        "pusher-fit-mlp-s{0,1}",
+    ]
+    assert not any(j.resume for j in jobs)
+    assert sorted(c.name for j in jobs for c in j.cells) == sorted(c.name for c in cells)
+    # each seed's run folder keeps its cell's name
+    assert jobs[2].out_dir("runs") == os.path.join("runs", "reacher-fit-linear-s{seed}")
+    assert runs.seed_folders(jobs[2].out_dir("runs"), jobs[2].seeds) == [
+        os.path.join("runs", c.name) for c in jobs[2].cells
+    ]
+    # one seed per job: seed by seed, PETS first within a seed (a process per cell)
+    names = [j.name for j in study.make_jobs(cells, str(tmp_path), seeds_per_job=1)]
     assert names[:2] == ["reacher-pets-s0", "pusher-pets-s0"]
     assert names[2:6] == ["reacher-fit-linear-s0", "reacher-fit-mlp-s0", "pusher-fit-linear-s0", "pusher-fit-mlp-s0"]
-    assert {c.seed for c in study.start_order(cells)[6:]} == {1} and sorted(names) == sorted(c.name for c in cells)
+    assert all(n.endswith("-s1") for n in names[6:]) and sorted(names) == sorted(c.name for c in cells)
+    # chunks: every group's first chunk before any group's second
+    chunks = study.make_jobs(study.make_cells(["reacher"], ["linear"], [0, 1, 2]), str(tmp_path), seeds_per_job=2)
+    assert [j.name for j in chunks] == [
+        "reacher-pets-s{0,1}",
+        "reacher-fit-linear-s{0,1}",
+        "reacher-pets-s2",
+        "reacher-fit-linear-s2",
+    ]
+
+
+def _saved_run(runs_dir, cell, step=None, iterations=4, **overrides):
+    """A run folder as the driver leaves it: its config.json and (``step``) a checkpoint."""
+    folder = os.path.join(runs_dir, cell.name)
+    os.makedirs(folder, exist_ok=True)
+    cfg = make_config(cell.task, "cpu", cell.algo, cell.learner or "linear", iterations, **overrides)
+    with open(os.path.join(folder, "config.json"), "w") as f:
+        json.dump({"config": dataclasses.asdict(cfg), "seed": cell.seed}, f)
+    if step is not None:
+        checkpoint.save(os.path.join(folder, "checkpoints"), step, {"x": np.zeros(2)})
+
+
+def test_partial_or_uneven_groups_resume_one_job_per_seed(tmp_path):
+    root = str(tmp_path)
+    cells = study.make_cells(["reacher", "pusher"], ["linear"], [0, 1])
+    by_name = {c.name: c for c in cells}
+    _saved_run(root, by_name["reacher-fit-linear-s0"], step=10)  # seed 1 has no folder yet
+    _saved_run(root, by_name["reacher-pets-s0"], step=10)
+    _saved_run(root, by_name["reacher-pets-s1"], step=20)  # different checkpoints
+    _saved_run(root, by_name["pusher-pets-s0"])
+    _saved_run(root, by_name["pusher-pets-s1"], random_rollouts=3)  # different saved settings
+    _saved_run(root, by_name["pusher-fit-linear-s0"], step=10)
+    _saved_run(root, by_name["pusher-fit-linear-s1"], step=10, iterations=8)  # an extension: together
+    jobs = {j.name: j.resume for j in study.make_jobs(cells, root)}
+    assert jobs == {
+        "reacher-pets-s0": True,
+        "reacher-pets-s1": True,
+        "pusher-pets-s0": True,
+        "pusher-pets-s1": True,
+        "reacher-fit-linear-s0": True,
+        "reacher-fit-linear-s1": False,
+        "pusher-fit-linear-s{0,1}": True,
+    }
+    assert list(jobs)[:2] == ["reacher-pets-s0", "pusher-pets-s0"]
+    split = study.Job("reacher", "fit", "linear", (0, 1), True).one_per_seed(root)
+    assert [(j.name, j.resume) for j in split] == [("reacher-fit-linear-s0", True), ("reacher-fit-linear-s1", False)]
+
+
+def test_the_configuration_a_job_trains():
+    fit = study.Job("pusher", "fit", "mlp", (0, 1, 2))
+    cfg = fit.train_config("cpu", 100)
+    assert (cfg.env, cfg.algo, cfg.preset, cfg.iterations, cfg.learner.kind) == ("pusher", "fit", "cpu", 100, "mlp")
+    assert cfg == make_config("pusher", "cpu", "fit", "mlp", 100)
+    extra = ["--supervisor-rollouts-every", "5", "--planner.horizon", "7", "--env-option", "horizon=50"]
+    cfg = fit.train_config("smoke", 3, extra)
+    assert cfg.preset == "smoke" and cfg.iterations == 3 and cfg.supervisor_rollouts_every == 5
+    assert cfg.planner.horizon == 7 and dict(cfg.env_overrides) == {"horizon": 50}
+    pets = study.Job("pusher", "pets", None, (0,)).train_config("cpu", 100, ["--set", "eval_every=2"])
+    assert pets.algo == "pets" and pets.eval_every == 2
+    # resuming: the saved run's settings, with the study's flags and the extra ones on top
+    saved = make_config("pusher", "cpu", "fit", "mlp", 50, random_rollouts=3)
+    cfg = fit.train_config("cpu", 100, ["--eval-every", "4"], saved=saved)
+    assert cfg.random_rollouts == 3 and cfg.iterations == 100 and cfg.eval_every == 4
+    with pytest.raises(ValueError, match="FIT only"):  # a FIT variant's settings: PETS takes none
+        study.Job("pusher", "pets", None, (0,)).train_config("cpu", 100, ["--supervisor-rollouts-every", "5"])
+    with pytest.raises(ValueError, match="--seed, --stop-after: the study sets these"):
+        fit.train_config("cpu", 100, ["--seed", "3", "--stop-after", "2"])
+    for flags in (["--env", "reacher"], ["--set", "iterations=5"], ["--learner", "linear"], ["--preset", "smoke"]):
+        with pytest.raises(ValueError, match="set by the study's own flags"):
+            fit.train_config("cpu", 100, flags)
+
+
+def test_bad_settings_after_the_separator_stop_the_study_before_any_job(tmp_path, capsys):
+    argv = ["table1", "--out", str(tmp_path / "out"), "--runs-dir", str(tmp_path / "runs"), "--tasks", "reacher"]
+    assert study.main([*argv, "--", "--supervisor-rollouts-every", "5"]) == 2  # PETS cells take none
+    assert "FIT only" in capsys.readouterr().err and not os.path.exists(tmp_path / "runs")
 
 
 def _fake_cell(root, task, algo, learner, seed, finals, iterations=4, preset="cpu", algorithm="2"):
     """A cell folder as the study writes it, from synthetic metrics."""
     cfg = make_config(env=task, preset=preset, algo=algo, learner=learner or "linear", iterations=iterations)
     cell = study.Cell(task, algo, learner if algo == "fit" else None, seed)
-    folder = os.path.join(root, cell.name)
-    os.makedirs(folder)
+    _fake_run(os.path.join(root, cell.name), cfg, seed, finals, algorithm)
+    return cell
+
+
+def _fake_run(folder, cfg, seed, finals, algorithm="2"):
+    """A finished run folder of ``cfg`` with synthetic metrics (FIT: and its regret)."""
+    os.makedirs(folder, exist_ok=True)
+    iterations = cfg.iterations
     rows = []
     for i in range(1, iterations + 1):
         row = {"iteration": i, "collection_return": -100.0 + i, "seconds": 2.0}
@@ -61,13 +159,12 @@ def _fake_cell(root, task, algo, learner, seed, finals, iterations=4, preset="cp
         json.dump({"fitjax-commit": "abcdef123456", "fitjax-algorithm": algorithm}, f)
     with open(os.path.join(folder, "summary.json"), "w") as f:
         json.dump(runs.run_summary(cfg, seed, rows, "abcdef123456"), f)
-    if algo == "fit":
+    if cfg.algo == "fit":
         n = list(range(1, iterations + 1))
         with open(os.path.join(folder, "regret.json"), "w") as f:
             json.dump(
                 {"n": n, "regret": [float(np.sqrt(k)) for k in n], "growth_exponent": 0.5, "iterations": iterations}, f
             )
-    return cell
 
 
 def test_render_table_figures_and_summary(tmp_path):
@@ -187,7 +284,76 @@ def test_bad_study_flags(capsys):
     assert "--iterations" in capsys.readouterr().err
 
 
-@pytest.mark.slow  # two tiny cells end to end: ~3 min on 2 cores
+def _fake_train(config, out_dir, *, seeds, resume, on_finish, **kwargs):
+    """Stands in for ``fitjax.runs.train`` in a job's process: PETS fails, resuming several
+    seeds finds them at different checkpoints, anything else writes finished run folders."""
+    if config.algo == "pets":
+        raise RuntimeError("a PETS job fails")
+    if resume and len(seeds) > 1:
+        raise runs.TrainError("--resume: the seeds' newest checkpoints are at different iterations (...)")
+    for seed, folder in zip(seeds, runs.seed_folders(out_dir, seeds)):
+        _fake_run(folder, config, seed, {"learner": -40.0, "supervisor": -50.0})
+        with open(os.path.join(folder, "call.json"), "w") as f:
+            call = {"out_dir": out_dir, "seeds": seeds, "resume": resume, "finishers": len(on_finish), **kwargs}
+            json.dump(call, f, default=str)
+
+
+@pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning")  # the forked jobs run no JAX
+def test_jobs_run_split_and_fail_without_stopping_the_study(tmp_path, capsys):
+    out, runs_dir = str(tmp_path / "out"), str(tmp_path / "runs")
+    os.makedirs(out)
+    with open(os.path.join(out, study.BASELINES_FILE), "w") as f:  # no MJX rollouts in this test
+        json.dump({"reacher": -150.0, "reacher_final_distance": 0.4}, f)
+    cells = study.make_cells(["reacher"], ["linear"], [0, 1])
+    for cell in cells[::2]:  # both FIT seeds were started: the job resumes them together
+        _saved_run(runs_dir, cell)
+    argv = [
+        "table1",
+        "--out",
+        out,
+        "--runs-dir",
+        runs_dir,
+        "--tasks",
+        "reacher",
+        "--learners",
+        "linear",
+        "--iterations",
+        "4",
+    ]
+    args = study.build_parser().parse_args([*argv, "--seeds", "0", "1", "--jobs", "2", "--regret-states", "4"])
+    target = functools.partial(study.run_job, trainer=_fake_train)
+    # fork: the child runs this test's trainer without importing anything again
+    code = study.run_cells(
+        cells, args, ["--eval-every", "2"], target=target, context=multiprocessing.get_context("fork")
+    )
+    text = capsys.readouterr().out
+    assert code == 1  # the PETS job failed
+    assert text.index("reacher-pets-s{0,1}: starting (2 seeds as one program") < text.index(
+        "reacher-fit-linear-s{0,1}: resuming"
+    )
+    assert "reacher-fit-linear-s{0,1}: the seeds' checkpoints stand at different iterations" in text
+    assert "reacher-pets-s{0,1}: FAILED (exit 1)" in text
+    for seed in (0, 1):
+        name = f"reacher-fit-linear-s{seed}"
+        assert f"[study] {name}: resuming" in text and f"[study] {name}: finished in" in text
+        assert study.is_finished(out, study.Cell("reacher", "fit", "linear", seed), 4)
+        call = json.load(open(os.path.join(runs_dir, name, "call.json")))
+        assert call == {
+            "out_dir": os.path.join(runs_dir, "reacher-fit-linear-s{seed}"),
+            "seeds": [seed],
+            "resume": True,
+            "checkpoint_every": 10,
+            "plot": False,
+            "finishers": 1,  # the regret
+            "progress": False,
+            "echo": call["echo"],
+        }
+        assert json.load(open(os.path.join(out, name, "config.json")))["config"]["eval_every"] == 2
+    assert not os.path.exists(os.path.join(out, "reacher-pets-s0"))
+    assert os.path.exists(os.path.join(out, "table1.md"))
+
+
+@pytest.mark.slow  # two tiny cells as one vmapped job end to end: ~3 min on 2 cores
 def test_study_runs_resumes_and_skips(tmp_path, capsys):
     out, runs_dir = str(tmp_path / "out"), str(tmp_path / "runs")
     argv = [
@@ -202,6 +368,8 @@ def test_study_runs_resumes_and_skips(tmp_path, capsys):
         "linear",
         "--seeds",
         "0",
+        "1",
+        "--no-pets",
         "--preset",
         "smoke",
         "--iterations",
@@ -209,21 +377,25 @@ def test_study_runs_resumes_and_skips(tmp_path, capsys):
         "--regret-states",
         "4",
         "--",
-        "--env-horizon",
-        "12",
+        "--env-option",
+        "horizon=12",
     ]
     assert study.main(argv) == 0
     text = capsys.readouterr().out
-    assert "cartpole-fit-linear-s0: starting" in text and "cartpole-pets-s0: finished" in text
-    for cell in ("cartpole-fit-linear-s0", "cartpole-pets-s0"):
-        assert os.path.exists(os.path.join(out, cell, "summary.json"))
-    assert os.path.exists(os.path.join(out, "cartpole-fit-linear-s0", "regret.json"))
-    assert not os.path.exists(os.path.join(out, "cartpole-pets-s0", "checkpoints"))
+    assert "cartpole-fit-linear-s{0,1}: starting (2 seeds as one program" in text
+    assert "cartpole-fit-linear-s{0,1}: finished in" in text
+    for seed in (0, 1):
+        cell = os.path.join(out, f"cartpole-fit-linear-s{seed}")
+        assert os.path.exists(os.path.join(cell, "summary.json")) and os.path.exists(os.path.join(cell, "regret.json"))
+        assert not os.path.exists(os.path.join(cell, "checkpoints"))
+        saved = json.load(open(os.path.join(cell, "config.json")))
+        assert saved["seed"] == seed and saved["config"]["env_overrides"] == [["horizon", 12]]
+        assert [r["vmapped_seeds"] for r in runs.read_metrics(cell)] == [2, 2]
     assert study.main(argv) == 0
-    assert "cartpole-pets-s0: finished (results in" in capsys.readouterr().out  # skipped
+    assert "cartpole-fit-linear-s1: finished (results in" in capsys.readouterr().out  # skipped
     # a cell whose run finished while the study was not watching is collected, not rerun
-    shutil.rmtree(os.path.join(out, "cartpole-pets-s0"))
+    shutil.rmtree(os.path.join(out, "cartpole-fit-linear-s1"))
     assert study.main(argv) == 0
     text = capsys.readouterr().out
-    assert "cartpole-pets-s0: its run folder had finished" in text and "resuming" not in text
-    assert os.path.exists(os.path.join(out, "cartpole-pets-s0", "summary.json"))
+    assert "cartpole-fit-linear-s1: its run folder had finished" in text and "resuming" not in text
+    assert os.path.exists(os.path.join(out, "cartpole-fit-linear-s1", "summary.json"))

@@ -234,6 +234,19 @@ def _make_mlp(config: LearnerConfig, obs_size: int, action_size: int, centre, ha
     return init, fit, apply
 
 
+def action_scaling(action_low, action_high) -> tuple[np.ndarray, np.ndarray]:
+    """``(centre, half_range)`` (float32) that map the MLP's output onto the action bounds:
+    the midpoint and half width where both bounds are finite (half width 1 where they are
+    equal), 0 and 1 where either is infinite."""
+    low = np.asarray(action_low, np.float32)
+    high = np.asarray(action_high, np.float32)
+    finite = np.isfinite(low) & np.isfinite(high)
+    with np.errstate(invalid="ignore"):  # -inf + inf: a NaN that np.where drops
+        centre = np.where(finite, (low + high) / 2, 0.0).astype(np.float32)
+        half = np.where(finite & (high > low), (high - low) / 2, 1.0).astype(np.float32)
+    return centre, half
+
+
 def make_learner(config: LearnerConfig, obs_size: int, action_size: int, action_low, action_high) -> Learner:
     """Build the learner ``config.kind`` for ``obs [O] -> action [A]`` within the bounds."""
     _check_kind(config.kind)
@@ -244,9 +257,7 @@ def make_learner(config: LearnerConfig, obs_size: int, action_size: int, action_
     if config.kind == "linear":
         init, fit, apply = _make_linear(config, obs_size, action_size)
     else:
-        finite = np.isfinite(low) & np.isfinite(high)
-        centre = np.where(finite, (low + high) / 2, 0.0).astype(np.float32)
-        half = np.where(finite & (high > low), (high - low) / 2, 1.0).astype(np.float32)
+        centre, half = action_scaling(low, high)
         init, fit, apply = _make_mlp(config, obs_size, action_size, jnp.asarray(centre), jnp.asarray(half))
     low_j, high_j = jnp.asarray(low), jnp.asarray(high)
 

@@ -2,16 +2,23 @@
 
     python -m fitjax.study table1 --out benchmarks/results/table1 [--tasks reacher pusher]
         [--learners linear mlp] [--seeds 0 1 2] [--preset cpu] [--iterations 100] [--jobs 1]
-        [--runs-dir runs/table1] [--regret-states 30] [--no-pets] [--render-only]
-        [-- EXTRA TRAIN.PY FLAGS]
+        [--seeds-per-job N] [--runs-dir runs/table1] [--regret-states 30] [--no-pets]
+        [--render-only] [-- EXTRA TRAIN.PY SETTINGS]
 
-One *cell* per task x {FIT linear, FIT MLP, PETS} x seed, each an ordinary ``train.py`` run
+One *cell* per task x {FIT linear, FIT MLP, PETS} x seed, each an ordinary run folder
 (``runs-dir/<cell>``, with checkpoints: resume, evaluate and plot it like any run). A cell
 whose compact results are already in ``--out/<cell>/`` (committed to git, say) is done and
-skipped; an interrupted one resumes from its checkpoints. After every finished cell the study
-copies its compact results (``metrics.jsonl``, ``config.json``, ``versions.json``,
-``summary.json``, ``regret.json``; never checkpoints) to ``--out/<cell>/`` and renders, from
-whatever has finished:
+skipped; an interrupted one resumes from its checkpoints.
+
+The unfinished seeds of one (task, algo, learner) form a *job*: they train as one vmapped
+program (:func:`fitjax.runs.train` with several seeds), in a process of its own pinned to
+its share of the cores, ``--jobs`` at a time (``--seeds-per-job N``: at most N seeds per
+program; 1: one process per cell). Seeds whose run folders only partly exist, or stand at
+different checkpoints, resume one job per seed. The settings after ``--`` (``train.py``'s
+settings flags, e.g. ``-- --supervisor-rollouts-every 5``) apply to every cell. After every
+job the study copies its finished cells' compact results (``metrics.jsonl``,
+``config.json``, ``versions.json``, ``summary.json``, ``regret.json``; never checkpoints) to
+``--out/<cell>/`` and renders, from whatever has finished:
 
 * ``table1.md``: the paper's Table 1 beside ours (final learner, supervisor and PETS returns
   of the evaluation protocol of :mod:`fitjax.algorithms.evaluation` at the last iteration, mean ± std
@@ -35,19 +42,28 @@ import dataclasses
 import hashlib
 import json
 import math
+import multiprocessing
+import multiprocessing.connection
 import os
 import shutil
-import subprocess
 import sys
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import Any
 
 import fitjax
-from fitjax import envs
+from fitjax import cli, envs, runs
 from fitjax.algorithms import evaluation
-from fitjax.algorithms.config import config_from_dict
-from fitjax.runs import read_metrics, return_on_first_episodes
+from fitjax.algorithms.config import RunConfig, config_from_dict, setting_paths
+from fitjax.runs import (
+    CHECKPOINT_DIR,
+    CONFIG_FILE,
+    RunFolderError,
+    checkpoint,
+    read_metrics,
+    read_run_config,
+    return_on_first_episodes,
+)
 from fitjax.runs.plotting import robust_lower_limit
 from fitjax.supervisor.presets import PRESETS
 
@@ -78,36 +94,12 @@ class Cell:
     seed: int
 
     @property
-    def name(self) -> str:
-        kind = f"fit-{self.learner}" if self.algo == "fit" else "pets"
-        return f"{self.task}-{kind}-s{self.seed}"
+    def kind(self) -> str:
+        return f"fit-{self.learner}" if self.algo == "fit" else "pets"
 
-    def train_argv(
-        self, preset: str, iterations: int, out: str, regret_states: int | None, extra: Iterable[str] = ()
-    ) -> list[str]:
-        """``train.py`` flags for this cell (``--resume`` is added by the caller)."""
-        argv = [
-            "--env",
-            self.task,
-            "--algo",
-            self.algo,
-            "--preset",
-            preset,
-            "--iterations",
-            str(iterations),
-            "--seed",
-            str(self.seed),
-            "--out",
-            out,
-            "--checkpoint-every",
-            "10",
-            "--no-plot",
-        ]
-        if self.algo == "fit":
-            argv += ["--learner", self.learner, "--regret"]
-            if regret_states:
-                argv += ["--regret-states", str(regret_states)]
-        return argv + list(extra)
+    @property
+    def name(self) -> str:
+        return f"{self.task}-{self.kind}-s{self.seed}"
 
 
 def make_cells(tasks: Iterable[str], learners: Iterable[str], seeds: Iterable[int], pets: bool = True) -> list[Cell]:
@@ -123,11 +115,118 @@ def make_cells(tasks: Iterable[str], learners: Iterable[str], seeds: Iterable[in
     return out
 
 
-def start_order(cells: list[Cell]) -> list[Cell]:
-    """The order unfinished cells start in: seed by seed (ascending), PETS cells first within a
-    seed. A PETS cell takes about twice a FIT cell's time (an MPC episode per iteration), so
-    with parallel jobs starting it first keeps a core from idling at the end of a seed."""
-    return sorted(cells, key=lambda c: (c.seed, c.algo != "pets"))
+@dataclasses.dataclass(frozen=True)
+class Job:
+    """Cells of one (task, algo, learner) trained as one vmapped program (one process)."""
+
+    task: str
+    algo: str
+    learner: str | None
+    seeds: tuple[int, ...]
+    resume: bool = False
+
+    @property
+    def cells(self) -> list[Cell]:
+        return [Cell(self.task, self.algo, self.learner, s) for s in self.seeds]
+
+    @property
+    def kind(self) -> str:
+        return self.cells[0].kind
+
+    @property
+    def name(self) -> str:
+        """The cell's name for one seed; ``reacher-pets-s{0,1,2}`` for several."""
+        if len(self.seeds) == 1:
+            return self.cells[0].name
+        return f"{self.task}-{self.kind}-s{{{','.join(map(str, self.seeds))}}}"
+
+    def out_dir(self, runs_dir: str) -> str:
+        """The driver's ``out_dir``: each seed's folder is ``runs_dir/<cell.name>``."""
+        return os.path.join(runs_dir, f"{self.task}-{self.kind}-s{{seed}}")
+
+    def one_per_seed(self, runs_dir: str) -> list[Job]:
+        """A job per seed, each resumed when its run folder exists."""
+        return [
+            Job(self.task, self.algo, self.learner, (s,), _has_run(runs_dir, c)) for s, c in zip(self.seeds, self.cells)
+        ]
+
+    def train_config(
+        self, preset: str, iterations: int, extra: Iterable[str] = (), saved: RunConfig | None = None
+    ) -> RunConfig:
+        """The configuration the job trains: ``train.py``'s flags for the task, algo, learner,
+        preset and iterations, then ``extra`` (settings only), over ``saved`` when resuming."""
+        extra = list(extra)
+        parser = cli.build_parser()
+        own = vars(parser.parse_args(extra))
+        settings = {path for path, _ in setting_paths(RunConfig())} | {"learner.kind", "env_option", "set"}
+        run_flags = sorted(d for d, v in own.items() if d not in settings and v != parser.get_default(d))
+        if run_flags:
+            flags = ", ".join("--" + d.replace("_", "-") for d in run_flags)
+            raise ValueError(f"after --: {flags}: the study sets these; pass settings only (RunConfig flags, --set)")
+        argv = ["--env", self.task, "--algo", self.algo, "--preset", preset, "--iterations", str(iterations)]
+        if self.algo == "fit":
+            argv += ["--learner", self.learner]
+        config = cli.config_from_args(parser.parse_args(argv + extra), saved)
+        want = {"env": self.task, "algo": self.algo, "preset": preset, "iterations": iterations}
+        got = {k: getattr(config, k) for k in want}
+        if self.algo == "fit":
+            want["learner"], got["learner"] = self.learner, config.learner.kind
+        if got != want:
+            changed = ", ".join(k for k in want if got[k] != want[k])
+            raise ValueError(f"after --: {changed}: set by the study's own flags, not after --")
+        return config
+
+
+def _has_run(runs_dir: str, cell: Cell) -> bool:
+    return os.path.exists(os.path.join(runs_dir, cell.name, CONFIG_FILE))
+
+
+def _resumes_together(runs_dir: str, cells: list[Cell]) -> bool:
+    """Whether the cells' run folders stand at one checkpoint with one saved configuration."""
+    steps, configs = set(), []
+    for cell in cells:
+        folder = os.path.join(runs_dir, cell.name)
+        steps.add(checkpoint.latest_step(os.path.join(folder, CHECKPOINT_DIR)) or 0)
+        try:
+            saved = _read_json(os.path.join(folder, CONFIG_FILE))["config"]
+        except (OSError, ValueError, KeyError, TypeError):
+            return False
+        configs.append({k: v for k, v in saved.items() if k != "iterations"})
+    return len(steps) == 1 and all(c == configs[0] for c in configs)
+
+
+def make_jobs(cells: list[Cell], runs_dir: str, seeds_per_job: int | None = None) -> list[Job]:
+    """The unfinished ``cells`` as jobs, in :func:`start_order`: per (task, algo, learner), its
+    seeds in chunks of ``seeds_per_job`` (None: all), resumed when their run folders exist. A
+    group whose folders only partly exist, or stand at different checkpoints, runs one job per
+    seed."""
+    groups: dict[tuple, list[Cell]] = {}
+    for cell in cells:
+        groups.setdefault((cell.task, cell.algo, cell.learner), []).append(cell)
+    jobs = []
+    for (task, algo, learner), group in groups.items():
+        group = sorted(group, key=lambda c: c.seed)
+        existing = [_has_run(runs_dir, c) for c in group]
+        together = not any(existing) or (all(existing) and _resumes_together(runs_dir, group))
+        size = (seeds_per_job or len(group)) if together else 1
+        for i in range(0, len(group), size):
+            chunk = group[i : i + size]
+            jobs.append(Job(task, algo, learner, tuple(c.seed for c in chunk), all(existing[i : i + size])))
+    return start_order(jobs)
+
+
+def start_order(jobs: list[Job]) -> list[Job]:
+    """The order jobs start in: each group's first job (its lowest seeds) before any group's
+    second, PETS jobs first among those (a PETS cell takes about twice a FIT cell's time, an
+    MPC episode per iteration, so with parallel jobs starting it first keeps a core from idling
+    at the end). One seed per job: seed by seed, PETS first within a seed."""
+    rank: dict[Job, int] = {}
+    seen: dict[tuple, int] = {}
+    for job in sorted(jobs, key=lambda j: min(j.seeds)):
+        group = (job.task, job.algo, job.learner)
+        rank[job] = seen.get(group, 0)
+        seen[group] = rank[job] + 1
+    return sorted(jobs, key=lambda j: (rank[j], j.algo != "pets", min(j.seeds)))
 
 
 # ------------------------------------------------------------------------ reading results
@@ -623,13 +722,13 @@ def render(out_dir: str, tasks: Iterable[str], seeds: Iterable[int]) -> dict:
 
 
 # ------------------------------------------------------------------------ running
-def _train_command(argv: list[str]) -> list[str]:
-    return [sys.executable, "-m", "fitjax.cli", *argv]
+CHECKPOINT_EVERY = 10
+SPLIT_EXIT = 3  # a job's seeds stand at different checkpoints: the study reruns them one per job
 
 
 def free_slot(taken: list[int], jobs: int) -> int:
-    """The lowest job slot no running cell holds (a finished cell's slot is reused, so two
-    cells never share the cores of one slot while another slot's cores idle)."""
+    """The lowest job slot no running job holds (a finished job's slot is reused, so two
+    jobs never share the cores of one slot while another slot's cores idle)."""
     for slot in range(jobs):
         if slot not in taken:
             return slot
@@ -637,14 +736,67 @@ def free_slot(taken: list[int], jobs: int) -> int:
 
 
 def job_cpus(slot: int, jobs: int, cores: int) -> set[int]:
-    """The cores of one job slot: ``cores // jobs`` consecutive ones (at least one)."""
+    """The cores of one job slot, as indices into the ``cores`` the study may use:
+    ``cores // jobs`` consecutive ones (at least one)."""
     per_job = max(1, cores // jobs)
     first = (slot * per_job) % max(cores, 1)
     return set(range(first, min(cores, first + per_job)))
 
 
-def run_cells(cells: list[Cell], args, extra: list[str]) -> int:
-    """Run every unfinished cell (``args.jobs`` at a time), collecting and rendering after each."""
+def run_job(
+    config: RunConfig,
+    out_dir: str,
+    seeds: tuple[int, ...],
+    resume: bool,
+    regret_states: int | None,
+    progress: bool,
+    cpus: set[int] | None,
+    name: str,
+    trainer: Callable | None = None,
+) -> None:
+    """A job's process: pinned to ``cpus``, it trains ``seeds`` as one program with
+    ``trainer`` (default :func:`fitjax.runs.train`), FIT with its regret (``regret_states``
+    states per iteration); exits 2 on a :class:`TrainError`, :data:`SPLIT_EXIT` when the
+    seeds' checkpoints stand at different iterations."""
+    if cpus:
+        os.sched_setaffinity(0, cpus)
+    fitjax.configure_cpu()
+    try:
+        (trainer or runs.train)(
+            config,
+            out_dir,
+            seeds=list(seeds),
+            resume=resume,
+            checkpoint_every=CHECKPOINT_EVERY,
+            plot=False,
+            on_finish=[cli.regret_finisher(regret_states)] if config.algo == "fit" else [],
+            progress=progress,
+            echo=lambda text: print("\n".join(f"[{name}] {line}" for line in text.splitlines()), flush=True),
+        )
+    except runs.TrainError as err:
+        if len(seeds) > 1 and "different iterations" in str(err):
+            sys.exit(SPLIT_EXIT)
+        print(f"[{name}] error: {err}", file=sys.stderr, flush=True)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        print(f"[{name}] interrupted: its last checkpoints are kept", file=sys.stderr, flush=True)
+        sys.exit(130)
+
+
+def _saved_config(job: Job, runs_dir: str) -> RunConfig | None:
+    """The configuration saved in the job's first run folder (resuming), else None."""
+    if not job.resume:
+        return None
+    path = os.path.join(runs_dir, job.cells[0].name)
+    try:
+        return config_from_dict(read_run_config(path)["config"])
+    except (KeyError, TypeError) as err:
+        raise ValueError(f"{os.path.join(path, CONFIG_FILE)}: not a configuration fitjax reads ({err!r})") from None
+
+
+def run_cells(cells: list[Cell], args, extra: list[str], target: Callable = run_job, context=None) -> int:
+    """Run every unfinished cell, one process per :class:`Job` (``args.jobs`` at a time, the
+    ``target`` in a ``context`` process, default spawn), collecting and rendering after each."""
     todo = [c for c in cells if not is_finished(args.out, c, args.iterations)]
     for c in cells:
         if c not in todo:
@@ -655,60 +807,81 @@ def run_cells(cells: list[Cell], args, extra: list[str]) -> int:
         render(args.out, args.tasks, args.seeds)
         print(f"[study] {c.name}: its run folder had finished; copied {', '.join(copied)}; rendered", flush=True)
         todo.remove(c)
+    context = context or multiprocessing.get_context("spawn")
+    queue = make_jobs(todo, args.runs_dir, getattr(args, "seeds_per_job", None))
     durations: list[float] = []
-    running: list[tuple[Cell, subprocess.Popen, float, int]] = []
-    failures = 0
-    cores = os.cpu_count() or 1
-    queue = start_order(todo)
+    running: list[tuple[Job, Any, float, int]] = []
+    failures = started = 0
+    pin = hasattr(os, "sched_setaffinity")
+    cores = sorted(os.sched_getaffinity(0)) if pin else []  # the cores this process may use
 
     def eta(remaining: int) -> str:
         if not durations:
-            return "ETA unknown until a cell finishes"
+            return "ETA unknown until a job finishes"
         per = sum(durations) / len(durations)
-        return f"ETA {per * remaining / max(args.jobs, 1) / 60:.0f} min for {remaining} cell(s)"
+        return f"ETA {per * remaining / max(args.jobs, 1) / 60:.0f} min for {remaining} job(s)"
 
     while queue or running:
         while queue and len(running) < args.jobs:
-            cell = queue.pop(0)
-            run_dir = os.path.join(args.runs_dir, cell.name)
-            argv = cell.train_argv(args.preset, args.iterations, run_dir, args.regret_states, extra)
-            if os.path.exists(os.path.join(run_dir, "config.json")):
-                argv.append("--resume")
-            if args.jobs > 1:
-                argv.append("--quiet")
-            slot = free_slot([s for _, _, _, s in running], args.jobs)
-            cpus = job_cpus(slot, args.jobs, cores) if args.jobs > 1 and hasattr(os, "sched_setaffinity") else None
+            job = queue.pop(0)
+            started += 1
+            try:
+                config = job.train_config(args.preset, args.iterations, extra, _saved_config(job, args.runs_dir))
+            except (ValueError, RunFolderError) as err:
+                failures += 1
+                print(f"[study] {job.name}: FAILED before starting ({err})", flush=True)
+                continue
+            slot = free_slot([s for *_, s in running], args.jobs)
+            cpus = {cores[i] for i in job_cpus(slot, args.jobs, len(cores))} if args.jobs > 1 and pin else None
+            seeds = f"{len(job.seeds)} seeds as one program; " if len(job.seeds) > 1 else ""
             print(
-                f"[study] {cell.name}: {'resuming' if '--resume' in argv else 'starting'} "
-                f"({len(todo) - len(queue)}/{len(todo)}; {eta(len(queue) + len(running) + 1)})",
+                f"[study] {job.name}: {'resuming' if job.resume else 'starting'} "
+                f"({seeds}job {started}/{started + len(queue)}; {eta(len(queue) + len(running) + 1)})",
                 flush=True,
             )
-            proc = subprocess.Popen(
-                _train_command(argv), preexec_fn=(lambda c=cpus: os.sched_setaffinity(0, c)) if cpus else None
-            )
-            running.append((cell, proc, time.perf_counter(), slot))
-        time.sleep(1.0)
+            out_dir = job.out_dir(args.runs_dir)
+            progress = args.jobs == 1  # parallel jobs' progress bars would overwrite each other
+            job_args = (config, out_dir, job.seeds, job.resume, args.regret_states, progress, cpus, job.name)
+            proc = context.Process(target=target, args=job_args, name=job.name)
+            proc.start()
+            running.append((job, proc, time.perf_counter(), slot))
+        if running:
+            multiprocessing.connection.wait([proc.sentinel for _, proc, _, _ in running])
         for item in list(running):
-            cell, proc, started, _ = item
-            if proc.poll() is None:
+            job, proc, t0, _ = item
+            if proc.exitcode is None:
                 continue
+            proc.join()
             running.remove(item)
-            run_dir = os.path.join(args.runs_dir, cell.name)
-            if proc.returncode != 0:
-                failures += 1
+            if proc.exitcode == SPLIT_EXIT:
+                queue[:0] = job.one_per_seed(args.runs_dir)
                 print(
-                    f"[study] {cell.name}: FAILED (train.py exit {proc.returncode}); its run "
-                    f"folder {run_dir} is kept, rerun the study to resume it",
+                    f"[study] {job.name}: the seeds' checkpoints stand at different iterations; "
+                    "resuming each seed alone",
                     flush=True,
                 )
                 continue
-            durations.append(time.perf_counter() - started)
-            copied = collect(run_dir, os.path.join(args.out, cell.name))
-            render(args.out, args.tasks, args.seeds)
+            finished = [c for c in job.cells if is_finished(args.runs_dir, c, args.iterations)]
+            copied: set[str] = set()
+            for c in finished:
+                copied |= set(collect(os.path.join(args.runs_dir, c.name), os.path.join(args.out, c.name)))
+            if finished:
+                render(args.out, args.tasks, args.seeds)
+            collected = f"copied {', '.join(sorted(copied))} of {', '.join(c.name for c in finished)}; rendered"
+            if proc.exitcode != 0 or len(finished) < len(job.cells):
+                failures += 1
+                left = [os.path.join(args.runs_dir, c.name) for c in job.cells if c not in finished]
+                kept = f"run folder(s) {', '.join(left)} kept, rerun the study to resume them" if left else ""
+                print(
+                    f"[study] {job.name}: FAILED (exit {proc.exitcode}); "
+                    + "; ".join(part for part in (collected if finished else "", kept) if part),
+                    flush=True,
+                )
+                continue
+            durations.append(time.perf_counter() - t0)
             print(
-                f"[study] {cell.name}: finished in {durations[-1] / 60:.1f} min; copied "
-                f"{', '.join(copied)}; rendered table1.md, figures, summary.json "
-                f"({eta(len(queue) + len(running))})",
+                f"[study] {job.name}: finished in {durations[-1] / 60:.1f} min; {collected} table1.md, "
+                f"figures, summary.json ({eta(len(queue) + len(running))})",
                 flush=True,
             )
     return 1 if failures else 0
@@ -734,7 +907,14 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--preset", default="cpu", choices=list(PRESETS))
     t.add_argument("--iterations", type=int, default=100)
     t.add_argument(
-        "--jobs", type=int, default=1, help="cells run in parallel, each pinned to cores/jobs cores (default: 1)"
+        "--jobs", type=int, default=1, help="jobs run in parallel, each pinned to cores/jobs cores (default: 1)"
+    )
+    t.add_argument(
+        "--seeds-per-job",
+        type=int,
+        default=None,
+        metavar="N",
+        help="seeds of a (task, algo, learner) trained as one vmapped program (default: all; 1: a process per cell)",
     )
     t.add_argument(
         "--regret-states",
@@ -754,7 +934,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument(
         "extra",
         nargs=argparse.REMAINDER,
-        help="after --: more train.py flags for every cell (e.g. -- --env-horizon 50)",
+        help="after --: more train.py settings for every cell (e.g. -- --env-option horizon=50)",
     )
     return p
 
@@ -762,15 +942,25 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     extra = [a for a in args.extra if a != "--"]
-    if args.iterations < 1 or args.jobs < 1 or args.regret_states < 0:
-        print("study: error: --iterations and --jobs must be >= 1, --regret-states >= 0", file=sys.stderr)
+    per_job = args.seeds_per_job
+    if args.iterations < 1 or args.jobs < 1 or args.regret_states < 0 or (per_job is not None and per_job < 1):
+        print(
+            "study: error: --iterations, --jobs and --seeds-per-job must be >= 1, --regret-states >= 0",
+            file=sys.stderr,
+        )
         return 2
     args.regret_states = args.regret_states or None
     fitjax.configure_cpu()  # the zero-action baselines roll MJX out in this process
+    code = 0
     if not args.render_only:
-        code = run_cells(make_cells(args.tasks, args.learners, args.seeds, pets=not args.no_pets), args, extra)
-    else:
-        code = 0
+        cells = make_cells(args.tasks, args.learners, args.seeds, pets=not args.no_pets)
+        try:  # the settings after -- are checked before any job starts
+            for task, algo, learner in dict.fromkeys((c.task, c.algo, c.learner) for c in cells):
+                Job(task, algo, learner, (0,)).train_config(args.preset, args.iterations, extra)
+        except ValueError as err:
+            print(f"study: error: {err}", file=sys.stderr)
+            return 2
+        code = run_cells(cells, args, extra)
     result = render(args.out, args.tasks, args.seeds)
     print(
         f"[study] {result['finished']} of {result['cells']} cell(s) in {args.out} finished; "

@@ -1,6 +1,6 @@
-"""One builder for a run: its environment and the algorithm's pure ``init``/``step`` pair.
+"""One builder for a run: its task and the algorithm's pure functions.
 
-The CLI, run restoring, the benchmarks and the study all build through :func:`make_algorithm`,
+The driver, run restoring, the benchmarks and the study all build through :func:`make_algorithm`,
 so a run folder's ``config.json`` rebuilds exactly the functions that wrote it."""
 
 from __future__ import annotations
@@ -9,24 +9,33 @@ from collections.abc import Callable
 
 from fitjax import envs
 from fitjax.algorithms.config import RunConfig
+from fitjax.algorithms.evaluation import Algorithm
 from fitjax.algorithms.fit import make_fit
 from fitjax.algorithms.pets import make_pets
 
-ALGORITHMS: dict[str, Callable] = {"fit": make_fit, "pets": make_pets}
+ALGORITHMS: dict[str, Callable[..., Algorithm]] = {"fit": make_fit, "pets": make_pets}
 
 
-def make_init_step(config: RunConfig, env) -> tuple[Callable, Callable]:
-    """``(init, step)`` of ``config.algo`` (FIT or PETS) on an already built ``env``."""
+def make_init_step(config: RunConfig, env, learner=None, supervisor=None) -> Algorithm:
+    """``config.algo`` (FIT or PETS) on an already built ``env``, with optional user parts."""
     try:
         factory = ALGORITHMS[config.algo]
     except KeyError:
         raise ValueError(f"unknown algorithm {config.algo!r}; known: {', '.join(ALGORITHMS)}") from None
-    return factory(config, env)
+    if config.algo == "pets":
+        if learner is not None:
+            raise ValueError("PETS trains no learner: drop the learner, or use algo 'fit'")
+        return factory(config, env, supervisor=supervisor)
+    return factory(config, env, learner=learner, supervisor=supervisor)
 
 
-def make_algorithm(config: RunConfig):
-    """``(env, init, step)`` for a run config: the environment with its overrides, then FIT or
-    PETS on it."""
-    env = envs.make(config.env, **dict(config.env_overrides))
-    init, step = make_init_step(config, env)
-    return env, init, step
+def make_env(config: RunConfig):
+    """The task of a run config, with its overrides."""
+    return envs.make(config.env, **dict(config.env_overrides))
+
+
+def make_algorithm(config: RunConfig, env=None, learner=None, supervisor=None):
+    """``(env, algorithm)`` for a run config: the task (built from ``config.env`` unless given),
+    then FIT or PETS on it."""
+    env = make_env(config) if env is None else env
+    return env, make_init_step(config, env, learner, supervisor)

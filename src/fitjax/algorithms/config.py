@@ -106,7 +106,7 @@ def make_config(
     **overrides,
 ) -> RunConfig:
     """A RunConfig from a named preset; ``overrides`` replace RunConfig fields."""
-    envs.env_class(env)  # clear error for an unknown env
+    envs.factory(env)  # clear error for an unknown env
     p = get_preset(preset, env)
     learner_cfg = overrides.pop("learner_config", None) or LearnerConfig(kind=learner)
     fields = {f.name for f in dataclasses.fields(RunConfig)}

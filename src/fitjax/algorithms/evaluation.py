@@ -1,30 +1,77 @@
-"""One evaluation protocol for the learner, the supervisor and PETS (pure, jittable).
+"""One evaluation protocol for the learner, the supervisor and PETS (pure, jittable), kept
+apart from the training step.
 
 A run draws its evaluation episodes once, from a key of its own (``evaluation_key`` of the
-run's seed key), so the learner after every iteration, the supervisor's MPC controller and a
-PETS run with the same seed are all scored on the same goals / initial states. The learner is
-rolled out on the first ``eval_episodes`` of them, an MPC controller on the first
+run's seed key), so the learner after every iteration, the supervisor's controller and a PETS
+run with the same seed are all scored on the same goals / initial states. The learner is rolled
+out on the first ``eval_episodes`` of them, a controller on the first
 ``eval_supervisor_episodes``: both are prefixes of one sequence of reset keys.
 
+An :class:`Evaluation` is a pure function of an algorithm's state plus its schedule; the driver
+(:func:`fitjax.runs.train`) calls it after the iterations where it is due. Its randomness
+(a controller's CEM samples) comes from ``fold_in(eval_key, iteration)``, so it depends on the
+state alone.
+
 Metrics of one evaluation, for ``who`` in ``learner`` / ``supervisor`` / ``pets``:
-``{who}_return`` (mean over episodes), ``{who}_return_std``, ``{who}_final_distance`` (mean
-``env.goal_distance`` of the last observation), ``{who}_success_rate`` (share ending within
-``env.success_radius``) and ``{who}_episode_returns`` (one per episode). Iterations that are
-not evaluated report NaN (``None`` in ``metrics.jsonl``).
+``{who}_return`` (mean over episodes), ``{who}_return_std``, ``{who}_episode_returns`` (one per
+episode) and, where the task defines ``goal_distance``, ``{who}_final_distance`` (mean distance
+of the last observation) and ``{who}_success_rate`` (share ending within
+``env.success_radius``). Iterations that are not evaluated report nothing (``None`` in
+``metrics.jsonl``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 
 from fitjax.core.rollout import Policy, Trajectory, episode_from
+from fitjax.protocols import has_goal_distance
 
 # fold_in constant that separates the evaluation stream from the run's training keys
 _EVAL_STREAM = 0x6576616C  # "eval"
 DEFAULT_SUCCESS_RADIUS = 0.05  # metres
+
+
+@dataclasses.dataclass(frozen=True)
+class Evaluation:
+    """``evaluate(state) -> metrics`` of one policy, due after iterations ``every, 2*every, ...``
+    and the last (``is_due``)."""
+
+    who: str  # "learner" | "supervisor" | "pets": the metrics' prefix
+    every: int
+    episodes: int
+    evaluate: Callable[[Any], dict]
+
+    def is_due(self, iteration: int, last: int) -> bool:
+        return bool(self.every) and (iteration % self.every == 0 or iteration == last)
+
+
+@dataclasses.dataclass(frozen=True)
+class Algorithm:
+    """An algorithm's pure functions: ``init(key) -> state``, ``step(state) -> (state,
+    metrics)`` and its :class:`Evaluation` s. Unpacks as ``init, step``."""
+
+    init: Callable[[jax.Array], Any]
+    step: Callable[[Any], tuple[Any, dict]]
+    evaluations: tuple[Evaluation, ...] = ()
+    learner: Any = None
+    supervisor: Any = None
+
+    def __iter__(self):
+        return iter((self.init, self.step))
+
+    def evaluate(self, state: Any, iteration: int | None = None, last: int | None = None) -> dict:
+        """Every evaluation (or, given ``iteration`` and ``last``, those due then) of ``state``."""
+        out = {}
+        for e in self.evaluations:
+            if iteration is None or e.is_due(iteration, last):
+                out.update(e.evaluate(state))
+        return out
 
 
 def evaluation_key(run_key: jax.Array) -> jax.Array:
@@ -45,33 +92,63 @@ def policy_episodes(env, policy: Policy, params, resets: jax.Array, key: jax.Arr
     return jax.vmap(lambda r, k: episode_from(env, policy, params, r, k))(resets, keys)
 
 
-def mpc_episodes(planner, model, resets: jax.Array, key: jax.Array) -> Trajectory:
-    """One MPC episode per reset key, one after the other (``lax.map``: memory of one)."""
+def controller_episodes(episode: Callable, resets: jax.Array, key: jax.Array) -> Trajectory:
+    """``episode(reset_key, key)`` per reset key, one after the other (``lax.map``: the memory
+    of one MPC episode)."""
     keys = jax.random.split(key, resets.shape[0])
-    return jax.lax.map(lambda rk: planner.mpc_episode(model, rk[1], rk[0]), (resets, keys))
+    return jax.lax.map(lambda rk: episode(rk[0], rk[1]), (resets, keys))
+
+
+def mpc_episodes(planner, model, resets: jax.Array, key: jax.Array) -> Trajectory:
+    """One MPC episode of ``planner`` on ``model`` per reset key (:func:`controller_episodes`)."""
+    return controller_episodes(lambda r, k: planner.mpc_episode(model, k, r), resets, key)
 
 
 def summary(env, traj: Trajectory, who: str, success_radius: float | None = None) -> dict:
     """The protocol's metrics (module docstring) of a batch of episodes ``traj [E, H, ...]``."""
-    radius = getattr(env, "success_radius", DEFAULT_SUCCESS_RADIUS) if success_radius is None else success_radius
     returns = traj.returns.astype(jnp.float32)
-    distance = env.goal_distance(traj.next_obs[:, -1]).astype(jnp.float32)
-    return {
+    out = {
         f"{who}_return": jnp.mean(returns),
         f"{who}_return_std": jnp.std(returns),
-        f"{who}_final_distance": jnp.mean(distance),
-        f"{who}_success_rate": jnp.mean((distance < radius).astype(jnp.float32)),
-        f"{who}_episode_returns": returns,
     }
+    if has_goal_distance(env):
+        radius = getattr(env, "success_radius", DEFAULT_SUCCESS_RADIUS) if success_radius is None else success_radius
+        distance = env.goal_distance(traj.next_obs[:, -1]).astype(jnp.float32)
+        out[f"{who}_final_distance"] = jnp.mean(distance)
+        out[f"{who}_success_rate"] = jnp.mean((distance < radius).astype(jnp.float32))
+    out[f"{who}_episode_returns"] = returns
+    return out
 
 
-def when(pred: jax.Array, evaluate: Callable[[], dict]) -> dict:
-    """``evaluate()`` if ``pred`` else the same metrics filled with NaN (``lax.cond``)."""
-    shapes = jax.eval_shape(evaluate)
-    skipped = lambda: jax.tree.map(lambda s: jnp.full(s.shape, jnp.nan, s.dtype), shapes)
-    return jax.lax.cond(pred, evaluate, skipped)
+def _keys(state) -> tuple[jax.Array, jax.Array]:
+    """``(run evaluation key, this evaluation's randomness)`` of an algorithm state."""
+    return state.eval_key, jax.random.fold_in(state.eval_key, state.iteration)
 
 
-def is_due(iteration: jax.Array, every: int, last: int) -> jax.Array:
-    """Evaluate after iterations ``every, 2*every, ...`` and always after the ``last``."""
-    return ((iteration % every) == 0) | (iteration == last)
+def learner_evaluation(config, env, learner, who: str = "learner") -> Evaluation | None:
+    """The learner (``state.learner.params``) on the run's first ``eval_episodes`` episodes."""
+    if not config.eval_every:
+        return None
+
+    def evaluate(state) -> dict:
+        run_key, key = _keys(state)
+        resets = reset_keys(run_key, config.eval_episodes)
+        traj = policy_episodes(env, learner.act, state.learner.params, resets, jax.random.split(key)[0])
+        return summary(env, traj, who)
+
+    return Evaluation(who, config.eval_every, config.eval_episodes, evaluate)
+
+
+def supervisor_evaluation(config, env, supervisor, who: str = "supervisor") -> Evaluation | None:
+    """The supervisor (``state.supervisor``) as a controller on the first
+    ``eval_supervisor_episodes`` episodes."""
+    if not config.eval_supervisor_every:
+        return None
+
+    def evaluate(state) -> dict:
+        run_key, key = _keys(state)
+        resets = reset_keys(run_key, config.eval_supervisor_episodes)
+        episode = lambda r, k: supervisor.episode(state.supervisor, r, k)
+        return summary(env, controller_episodes(episode, resets, jax.random.split(key)[1]), who)
+
+    return Evaluation(who, config.eval_supervisor_every, config.eval_supervisor_episodes, evaluate)

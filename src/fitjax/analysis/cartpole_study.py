@@ -3,14 +3,17 @@ with known dynamics and an improving iLQR supervisor, checked against Theorem 1 
 
 ``python -m fitjax.analysis.cartpole_study --out runs/cartpole_study [--iterations N] [--quick]``
 
-* Supervisor ``ψ_i(s) = clip(iLQR(s) + b_i)``: ``iLQR(s)`` is the first action of an iLQR
-  solve from ``s`` (zero initial actions, so a deterministic function of the state) and
-  ``b_i = (c/√i)·1`` is a fixed-direction bias that simulates the convergence rate
-  ``f_i = c/√i``. Because ``iLQR(s)`` does not depend on ``i``, relabelling every stored state
-  with ``ψ_N`` is exact from the stored raw iLQR actions. Labels are clipped to the action
-  bounds, so the measured ``f_i = E||ψ_i − ψ_N||`` is at most ``c/√i − c/√N``.
-* Learner ``a = W φ(s) + b``, linear in θ = (W, b) on the fixed bounded features
-  ``φ(s) = tanh(s / feature_scale)`` of the observation [x, θ, ẋ, θ̇].
+* Supervisor :class:`fitjax.supervisor.ilqr.ILQRSupervisor`, ``ψ_i(s) = clip(iLQR(s) + b_i)``:
+  ``iLQR(s)`` is the first action of an iLQR solve from ``s`` (zero initial actions, so a
+  deterministic function of the state) and ``b_i = (c/√i)·u`` (``u = 1/√A``) is a
+  fixed-direction bias that simulates the convergence rate ``f_i = c/√i``. Because ``iLQR(s)``
+  does not depend on ``i``, relabelling every stored state with ``ψ_N`` is exact from the raw
+  iLQR actions, which the supervisor reports with its labels (``ilqr_actions``). Labels are
+  clipped to the action bounds, so the measured ``f_i = E||ψ_i − ψ_N||`` is at most
+  ``c/√i − c/√N``.
+* Learner (:func:`make_ogd_learner`) ``a = W φ(s) + b``, linear in θ = (W, b) on the fixed
+  bounded features ``φ(s) = tanh(s / feature_scale)`` of the observation [x, θ, ẋ, θ̇]; its
+  ``fit`` is one OGD step on the newest iteration's rows of the DAgger aggregate.
 * Loss (the paper's "ridge regression, α = 1"): ``l_i(θ) = E_{S_i}||π_θ(s) − ψ_i(s)||² +
   (λ/2)||θ||²`` with λ = ``ridge`` on the whole θ, so every l_i is λ-strongly convex whatever
   the data, and OGD (:func:`fitjax.analysis.regret.ogd_step`) uses ``η_i = 1/(α i)`` with α = λ,
@@ -20,8 +23,11 @@ with known dynamics and an improving iLQR supervisor, checked against Theorem 1 
   ``λ·radius`` on K, to ``∇l_i``, so ``||∇l_i|| ≤ 2Gδ'`` as the proof's (4) needs. The study
   checks on the data that the assumptions hold: residuals ``||π_θi(s) − ψ_i(s)|| ≤ δ``, every
   θ_i (and θ*) in K, α ≤ the measured strong convexity, and ``||∇l_i(θ_i)|| ≤ 2Gδ'``.
-* Iteration ``i`` (one ``lax.scan``): roll θ_i out in the MJX Cartpole, label the visited
-  states with ``ψ_i`` (vmapped iLQR), take one OGD step.
+* The loop is FIT itself (:func:`fitjax.algorithms.fit.make_fit`, ``lax.scan`` of its
+  ``step``): iteration ``i`` rolls θ_i out in the MJX Cartpole, labels the visited states with
+  ``ψ_i`` (vmapped iLQR), appends them to the aggregate, takes one OGD step and moves the
+  supervisor to ψ_{i+1}. The analysis reads θ_i from ``learner_history``, S_i and ψ_i(S_i)
+  from the aggregate and the returns from the step metrics.
 * Figure 3b: learners that start at later iterations, trained by OGD (η counted from their
   own start, so each goes through the same large early steps) on the labels ψ_i of the
   states the main learner visited from then on (off-policy for them: the states are fixed).
@@ -43,11 +49,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from fitjax import envs
+from fitjax.algorithms.config import RunConfig, make_config
+from fitjax.algorithms.fit import make_fit
 from fitjax.analysis import regret
-from fitjax.core.rollout import batched_episodes
 from fitjax.cpu import configure_cpu
-from fitjax.learners import linear_apply
-from fitjax.supervisor.ilqr import ILQRConfig, label_states, make_ilqr, zero_actions
+from fitjax.learners import Learner, LearnerState, linear_apply
+from fitjax.supervisor.ilqr import ILQRConfig, ILQRSupervisor
 
 
 @dataclasses.dataclass(frozen=True)
@@ -100,64 +107,97 @@ QUICK = StudyConfig(
 )
 
 
-def _bias(config: StudyConfig, action_size: int, i) -> jax.Array:
-    """``b_i = (c/√i)·u`` with the fixed unit direction ``u = 1/√A``."""
-    direction = jnp.ones((action_size,), jnp.float32) / np.sqrt(action_size)
-    return config.bias_scale / jnp.sqrt(jnp.asarray(i, jnp.float32)) * direction
+def make_ogd_learner(env, feature_scale, alpha: float, ridge: float, radius: float) -> Learner:
+    """The study's learner (:class:`fitjax.protocols.Learner`): ``a = W φ(s) + b`` with
+    ``φ(s) = tanh(s / feature_scale)``, θ = (W, b) starting at 0. ``fit`` is ONE projected OGD
+    step (:func:`fitjax.analysis.regret.ogd_step`, ``η_i = 1/(α i)``, ``i = num_fits + 1``) on the
+    ridge loss of the newest iteration's rows of the aggregate only; ``act`` clips to the action
+    bounds, ``apply`` is the raw output."""
+    scale = np.asarray(feature_scale, np.float32)
+    if scale.shape != (env.observation_size,):
+        raise ValueError(f"feature_scale needs {env.observation_size} entries, got {scale.size}")
+    o, a = env.observation_size, env.action_size
+    low, high = np.asarray(env.action_low, np.float32), np.asarray(env.action_high, np.float32)
+
+    def features(obs):
+        return jnp.tanh(obs / scale)
+
+    def apply(params, obs):
+        return linear_apply(params, features(obs))
+
+    def act(params, obs, key):
+        del key
+        return jnp.clip(apply(params, obs), low, high)
+
+    def init(key):
+        del key
+        params = {"W": jnp.zeros((a, o), jnp.float32), "b": jnp.zeros((a,), jnp.float32)}
+        return LearnerState(params=params, opt_state=None, num_fits=jnp.zeros((), jnp.int32))
+
+    def fit(state, data, key):
+        del key
+        valid = data.mask() > 0
+        iteration = data.data["iteration"]
+        newest = jnp.max(jnp.where(valid, iteration, 0))
+        mask = (valid & (iteration == newest)).astype(jnp.float32)
+        i = state.num_fits + 1
+        feats, labels = features(data.data["obs"]), data.data["label"]
+        kw = {"ridge": ridge, "radius": radius}
+        params = regret.ogd_step(state.params, feats, labels, mask, i, alpha, **kw)
+        metrics = {
+            "loss": regret.iteration_loss(linear_apply, state.params, feats, labels, mask, ridge),
+            "step_size": 1.0 / (alpha * i.astype(jnp.float32)),
+            "rows": jnp.sum(mask),
+        }
+        return LearnerState(params=params, opt_state=None, num_fits=i), metrics
+
+    return Learner(init=init, fit=fit, act=act, apply=apply)
+
+
+def run_config(config: StudyConfig) -> RunConfig:
+    """The FIT run of the study: ``iterations`` × ``rollouts`` learner episodes of
+    ``rollout_horizon`` steps from the wider resets, no evaluation episodes (the preset's
+    supervisor settings are unused: the iLQR supervisor replaces PETS)."""
+    return make_config(
+        env="cartpole",
+        preset="smoke",
+        iterations=config.iterations,
+        rollouts_per_iteration=config.rollouts,
+        eval_every=0,
+        eval_supervisor_every=0,
+        env_overrides=(("horizon", config.rollout_horizon), ("reset_std", config.reset_std)),
+    )
 
 
 def make_study(env, config: StudyConfig):
-    """Jitted ``(run(key) -> data, analyse(data) -> results)``. The closures capture only
-    Python/NumPy constants (no device arrays, no traced settings), so the lowered program and
-    its persistent-cache key are the same in every process."""
-    if len(config.feature_scale) != env.observation_size:
-        raise ValueError(f"feature_scale needs {env.observation_size} entries, got {len(config.feature_scale)}")
+    """Jitted ``(run(key) -> (state, metrics), analyse(state, metrics) -> results)``: ``run`` is
+    :func:`fitjax.algorithms.fit.make_fit` with the OGD learner and the iLQR supervisor,
+    ``init`` then ``lax.scan`` of ``step`` N times."""
+    if env.horizon != config.rollout_horizon:
+        raise ValueError(f"env.horizon {env.horizon} != rollout_horizon {config.rollout_horizon}")
     n, t = config.iterations, config.rollouts * config.rollout_horizon
     o, a = env.observation_size, env.action_size
     low, high = np.asarray(env.action_low, np.float32), np.asarray(env.action_high, np.float32)
-    ilqr = make_ilqr(env, config.ilqr)
     ogd_kw = {"ridge": config.ridge, "radius": config.radius}
-
-    def features(obs):
-        return jnp.tanh(obs / np.asarray(config.feature_scale, np.float32))
-
-    def learner(params, obs, key):
-        del key
-        return jnp.clip(linear_apply(params, features(obs)), low, high)
-
-    def supervise(raw, i):
-        label = raw + _bias(config, a, i)
-        return jnp.clip(label, low, high) if config.clip_labels else label
+    learner = make_ogd_learner(env, config.feature_scale, config.alpha, **ogd_kw)
+    supervisor = ILQRSupervisor(
+        env, config.ilqr, bias_scale=config.bias_scale, clip=config.clip_labels, report_actions=True
+    )
+    init, step = make_fit(run_config(config), env, learner=learner, supervisor=supervisor)
+    scale = np.asarray(config.feature_scale, np.float32)
 
     def run(key):
-        """On-policy loop: play θ_i, label S_i with ψ_i, θ_{i+1} = one OGD step."""
+        """FIT: play θ_i, label S_i with ψ_i, θ_{i+1} = one OGD step, ψ_{i+1}; N times."""
+        return jax.lax.scan(lambda state, _: step(state), init(key), None, length=n)
 
-        def iteration(theta, inputs):
-            i, k = inputs
-            traj = batched_episodes(env, learner, theta, k, config.rollouts)
-            states = traj.obs.reshape(t, o)
-            raw = label_states(ilqr, states, zero_actions(env, config.ilqr))
-            feats, labels = features(states), supervise(raw, i)
-            new = regret.ogd_step(theta, feats, labels, jnp.ones((t,), jnp.float32), i, config.alpha, **ogd_kw)
-            return new, {
-                "theta": theta,
-                "feats": feats,
-                "raw": raw,
-                "labels": labels,
-                "states": states,
-                "returns": jnp.mean(traj.returns),
-            }
-
-        theta1 = {"W": jnp.zeros((a, o), jnp.float32), "b": jnp.zeros((a,), jnp.float32)}
-        steps = jnp.arange(1, n + 1, dtype=jnp.int32)
-        _, data = jax.lax.scan(iteration, theta1, (steps, jax.random.split(key, n)))
-        return data
-
-    def analyse(data):
+    def analyse(state, metrics):
         """Regret against ψ_N, Theorem 1 and its assumptions, the Figure 3b learners."""
-        thetas, feats, labels = data["theta"], data["feats"], data["labels"]
+        thetas = state.learner_history  # θ_1..θ_N, θ_i collected S_i
+        feats = jnp.tanh(state.dagger.data["obs"].reshape(n, t, o) / scale)
+        labels = state.dagger.data["label"].reshape(n, t, a)  # ψ_i(S_i)
         mask = jnp.ones((n, t), jnp.float32)
-        final = supervise(data["raw"], n)  # ψ_N on every stored state (exact relabel)
+        # ψ_N on every stored state, exact from the raw iLQR actions (state.labeller is ψ_N)
+        final = supervisor.finish(state.labeller, metrics["ilqr_actions"].reshape(n, t, a))
 
         def score(params, y, stacked=True, ridge=config.ridge):
             return regret.per_iteration_losses(linear_apply, params, feats, y, mask, stacked=stacked, ridge=ridge)
@@ -199,11 +239,18 @@ def make_study(env, config: StudyConfig):
             "theta_star": star,
             "theta_final": jax.tree.map(lambda x: x[-1], thetas),
             "late": late,
-            "learner_return": data["returns"],
+            "learner_return": metrics["collection_return"],
             "online_vs_offline_ogd": jnp.max(
                 jnp.stack([jnp.max(jnp.abs(u - v)) for u, v in zip(jax.tree.leaves(offline), jax.tree.leaves(thetas))])
             ),
             "train_error": score(thetas, labels, ridge=0.0),
+            # the aggregate holds S_1..S_N in order, t rows each, and ψ_N labelled S_N
+            "layout_ok": (
+                (state.dagger.size == n * t)
+                & ~state.dagger.overflowed
+                & jnp.all(state.dagger.data["iteration"].reshape(n, t) == jnp.arange(1, n + 1)[:, None])
+                & (state.labeller.iteration == n)
+            ),
         }
 
     return jax.jit(run), jax.jit(analyse)
@@ -297,10 +344,12 @@ def run_study(config: StudyConfig, out: str) -> dict:
     t1 = time.perf_counter()
     compiled = lowered.compile()
     t2 = time.perf_counter()
-    data = jax.block_until_ready(compiled(key))
+    state, metrics = jax.block_until_ready(compiled(key))
     t3 = time.perf_counter()
-    r = jax.device_get(jax.block_until_ready(analyse(data)))
+    r = jax.device_get(jax.block_until_ready(analyse(state, metrics)))
     t4 = time.perf_counter()
+    if not bool(r.pop("layout_ok")):
+        raise RuntimeError("the DAgger aggregate does not hold S_1..S_N in order (see make_study)")
     fig_a, fig_b = _plot(r, config, out)
     regret_n, bound = np.asarray(r["regret"]), np.asarray(r["bound"])
     tol = 1e-5
@@ -355,7 +404,7 @@ def run_study(config: StudyConfig, out: str) -> dict:
         ),
         "learner_return": r["learner_return"],
         "timings_s": {"lower": t1 - t0, "compile": t2 - t1, "run": t3 - t2, "analyse": t4 - t3},
-        "figures": [fig_a, fig_b],
+        "figures": [os.path.relpath(fig, out) for fig in (fig_a, fig_b)],  # relative to out
     }
     summary = _jsonable(summary)
     with open(os.path.join(out, "results.json"), "w") as fh:

@@ -1,23 +1,22 @@
 """Evaluate a trained run on fresh episodes: the learner's return and how close it gets to the
-goal, and optionally the MPC supervisor's (costly: one CEM plan per step).
+goal, and optionally the supervisor's as a controller (PETS: MPC, one CEM plan per step).
 
 ``python -m fitjax.analysis.evaluate_run RUN [--episodes 20] [--supervisor-episodes 2] [--seed 1000]``
 
 Restores the run's last checkpoint, rolls out the final learner (FIT runs) on ``--episodes``
 episodes in parallel with reset keys drawn from ``--seed`` (fresh goals, not the run's own
-evaluation episodes), and the supervisor's MPC controller on the first
-``--supervisor-episodes`` of the same episodes (PETS runs: the PETS controller), with the
+evaluation episodes), and the final supervisor as a controller (``Supervisor.episode``) on the
+first ``--supervisor-episodes`` of the same episodes (PETS runs: the PETS controller), with the
 protocol of :mod:`fitjax.algorithms.evaluation`. Reports the mean and standard deviation of the
-return, the final goal distance
-(``env.goal_distance`` of the last observation: end effector to goal on Reacher, object to
-goal on Pusher, pole tip to upright on Cartpole) and the fraction of episodes that end within
-``--success-radius`` metres. Writes ``evaluation.json`` into the run folder.
+return and, where the task defines ``goal_distance``, the final goal distance (of the last
+observation: end effector to goal on Reacher, object to goal on Pusher, pole tip to upright on
+Cartpole) and the fraction of episodes that end within ``--success-radius`` metres. Writes
+``evaluation.json`` into the run folder.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 
@@ -27,24 +26,30 @@ import numpy as np
 import fitjax
 from fitjax import runs
 from fitjax.algorithms import evaluation
-from fitjax.learners import make_learner
+from fitjax.algorithms.build import make_init_step
+from fitjax.algorithms.config import config_from_dict
+from fitjax.protocols import has_goal_distance
 from fitjax.runs.checkpoint import CheckpointError
-from fitjax.supervisor import make_supervisor
 
 
 def _summary(env, traj, who: str, radius: float) -> dict:
-    """``fitjax.algorithms.evaluation.summary`` of a batch of episodes, in this file's plain names."""
+    """``fitjax.algorithms.evaluation.summary`` of a batch of episodes, in this file's plain
+    names (the distances and success rate only where the task defines ``goal_distance``)."""
     m = {k: np.asarray(v) for k, v in evaluation.summary(env, traj, who, radius).items()}
-    distance = np.asarray(env.goal_distance(traj.next_obs[:, -1]))
-    return {
+    out = {
         "episodes": int(m[f"{who}_episode_returns"].size),
         "return_mean": float(m[f"{who}_return"]),
         "return_std": float(m[f"{who}_return_std"]),
-        "final_distance_mean": float(m[f"{who}_final_distance"]),
-        "final_distance_max": float(distance.max()),
-        "success_rate": float(m[f"{who}_success_rate"]),
-        "episode_returns": m[f"{who}_episode_returns"].tolist(),
     }
+    if has_goal_distance(env):
+        distance = np.asarray(env.goal_distance(traj.next_obs[:, -1]))
+        out.update(
+            final_distance_mean=float(m[f"{who}_final_distance"]),
+            final_distance_max=float(distance.max()),
+            success_rate=float(m[f"{who}_success_rate"]),
+        )
+    out["episode_returns"] = m[f"{who}_episode_returns"].tolist()
+    return out
 
 
 def portable_path(path: str) -> str:
@@ -53,21 +58,30 @@ def portable_path(path: str) -> str:
 
 
 def evaluate_run(
-    run_dir: str, episodes: int = 20, supervisor_episodes: int = 0, seed: int = 1000, success_radius: float = 0.05
+    run_dir: str,
+    episodes: int = 20,
+    supervisor_episodes: int = 0,
+    seed: int = 1000,
+    success_radius: float = 0.05,
+    *,
+    env=None,
+    learner=None,
+    supervisor=None,
 ) -> dict:
-    """Evaluate ``run_dir``'s last checkpoint; returns (and writes) the summary dict."""
+    """Evaluate ``run_dir``'s last checkpoint; returns (and writes) the summary dict. ``env``,
+    ``learner``, ``supervisor``: the run's own parts, if it was trained with them."""
     if episodes < 0 or supervisor_episodes < 0:
         raise ValueError("episode counts must be >= 0")
     if not success_radius > 0:
         raise ValueError(f"success radius must be > 0 metres, got {success_radius}")
-    cfg, env, state, iteration = runs.restore_run(run_dir)
-    if not supervisor_episodes and (cfg.algo != "fit" or not episodes):
+    algo = config_from_dict(runs.read_run_config(run_dir)["config"]).algo
+    if not supervisor_episodes and (algo != "fit" or not episodes):
         raise ValueError(
-            "nothing to evaluate: a PETS run has no learner, pass --supervisor-episodes N to "
-            "evaluate its MPC controller"
-            if cfg.algo != "fit"
+            "nothing to evaluate: a PETS run has no learner, pass --supervisor-episodes N to evaluate its controller"
+            if algo != "fit"
             else "nothing to evaluate: --episodes and --supervisor-episodes are both 0"
         )
+    cfg, env, state, iteration = runs.restore_run(run_dir, env, learner, supervisor)
     # Fresh goals: reset keys from --seed, not from the run's own evaluation key; the learner
     # and the supervisor share them (the supervisor's are a prefix of the learner's).
     eval_key = evaluation.evaluation_key(jax.random.PRNGKey(seed))
@@ -81,21 +95,19 @@ def evaluate_run(
         "seed": seed,
         "success_radius": success_radius,
     }
+    algorithm = make_init_step(cfg, env, learner, supervisor)
     if cfg.algo == "fit" and episodes:
-        learner = make_learner(cfg.learner, env.observation_size, env.action_size, env.action_low, env.action_high)
-        traj = jax.jit(lambda p, r, k: evaluation.policy_episodes(env, learner.act, p, r, k))(
+        act = algorithm.learner.act
+        traj = jax.jit(lambda p, r, k: evaluation.policy_episodes(env, act, p, r, k))(
             state.learner.params, resets[:episodes], learner_key
         )
         result["learner"] = _summary(env, traj, "learner", success_radius)
     if supervisor_episodes:
-        sup = make_supervisor(env, cfg.ensemble, cfg.planner)
-        model = sup.ensemble.dynamics_model(state.ensemble)
-        traj = jax.jit(lambda m, r, k: evaluation.mpc_episodes(sup.planner, m, r, k))(
-            model, resets[:supervisor_episodes], sup_key
-        )
+        sup = algorithm.supervisor
+        episodes_of = lambda s, r, k: evaluation.controller_episodes(lambda rk, kk: sup.episode(s, rk, kk), r, k)
+        traj = jax.jit(episodes_of)(state.supervisor, resets[:supervisor_episodes], sup_key)
         result["supervisor"] = _summary(env, traj, "supervisor", success_radius)
-    with open(os.path.join(run_dir, "evaluation.json"), "w") as f:
-        json.dump(result, f, indent=2)
+    runs.write_json_atomic(os.path.join(run_dir, "evaluation.json"), result)
     return result
 
 
@@ -104,12 +116,13 @@ def format_result(result: dict) -> str:
     for who in ("learner", "supervisor"):
         r = result.get(who)
         if r:
-            lines.append(
-                f"  {who}: return {r['return_mean']:.1f} ± {r['return_std']:.1f} over "
-                f"{r['episodes']} episodes; final distance to goal {r['final_distance_mean']:.3f} m "
-                f"(max {r['final_distance_max']:.3f}); {100 * r['success_rate']:.0f}% within "
-                f"{result['success_radius']:g} m"
-            )
+            line = f"  {who}: return {r['return_mean']:.1f} ± {r['return_std']:.1f} over {r['episodes']} episodes"
+            if "final_distance_mean" in r:
+                line += (
+                    f"; final distance to goal {r['final_distance_mean']:.3f} m (max {r['final_distance_max']:.3f}); "
+                    f"{100 * r['success_rate']:.0f}% within {result['success_radius']:g} m"
+                )
+            lines.append(line)
     return "\n".join(lines)
 
 
@@ -125,7 +138,7 @@ def main(argv=None) -> int:
         "--supervisor-episodes",
         type=int,
         default=0,
-        help="MPC supervisor episodes (about 30 s each with the cpu preset)",
+        help="supervisor episodes (PETS: MPC, about 30 s each with the cpu preset)",
     )
     p.add_argument("--seed", type=int, default=1000, help="seed of the evaluation reset keys")
     p.add_argument("--success-radius", type=float, default=0.05, help="metres")

@@ -2,12 +2,13 @@
 
 From a run folder: restore the last checkpoint and
 
-* label every stored state S_i with the final supervisor ψ_N — the ensemble that labelled
-  S_N, i.e. before the last retrain (``FitState.labeller``) — with the key each state was
-  labelled with during training (``fold_in(label_key, row)``: common random numbers, so
-  f_i = E‖ψ_i(s) − ψ_N(s)‖ is exactly 0 where ψ_i = ψ_N), and once more with fresh keys on a
-  few states per iteration: the label-noise floor E‖ψ_N(s; k) − ψ_N(s; k')‖ that f_i cannot
-  go below however converged the supervisor;
+* label every stored state S_i with the final supervisor ψ_N — the one that labelled S_N,
+  i.e. before its last update (``FitState.labeller``) — through the supervisor's ``label``
+  (any :class:`fitjax.protocols.Supervisor`), along each stored trajectory with θ_i's actions
+  and the key each state was labelled with during training (``fold_in(label_key, row)``:
+  common random numbers, so f_i = E‖ψ_i(s) − ψ_N(s)‖ is exactly 0 where ψ_i = ψ_N), and once
+  more with fresh keys, kept on a few states per iteration: the label-noise floor
+  E‖ψ_N(s; k) − ψ_N(s; k')‖ that f_i cannot go below however converged the supervisor;
 * l_i(θ_i) = E_{S_i}‖π_θi(s) − ψ_N(s)‖² with the action the policy applied (clipped to the
   action bounds);
 * ``Regret_n = Σ_{i≤n} l_i(θ_i) − min_θ Σ_{i≤n} l_i(θ)`` for every n (linear learner: closed
@@ -26,7 +27,6 @@ Writes ``regret.json`` and ``regret.png`` into the run folder.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -37,35 +37,24 @@ import numpy as np
 
 import fitjax
 from fitjax import runs
+from fitjax.algorithms.config import config_from_dict
+from fitjax.algorithms.fit import default_learner
 from fitjax.analysis import regret
-from fitjax.learners import make_learner
+from fitjax.learners import linear_apply
+from fitjax.protocols import check_learner, check_supervisor
 from fitjax.runs.checkpoint import CheckpointError
-from fitjax.supervisor import make_supervisor, row_keys
-from fitjax.supervisor.planner import learner_warm_starts, make_planner
+from fitjax.supervisor import row_keys, supervisor_from_config
 
 
-def _labels_at(planner, learner, model, obs, history, keys, cols, rollouts):
-    """ψ's labels ``[n, len(cols)]`` of columns ``cols`` of every iteration's states
-    ``obs[n, per_it, O]``, state (i, c) planned with ``keys[i, c]`` and started as during
-    training (``label_start="learner"``: from θ_i's own actions along its trajectories), one
-    iteration per call. Sequential labels plan every state of the trajectories."""
-    start = planner.config.label_start
-    per_it = obs.shape[1]
+def _labels(supervisor, learner, labeller, obs, history, keys):
+    """ψ's labels ``[n, R, H, A]`` of every iteration's trajectories ``obs[n, R, H, O]`` through
+    ``supervisor.label``, as during training: state (i, r, t) with ``keys[i, r, t]`` and θ_i's
+    own actions along the trajectories (``history``); one iteration per ``lax.map`` step."""
 
     def one(inputs):
         it_obs, params, it_keys = inputs
-        if start == "sequential":
-            traj = lambda x: x.reshape(rollouts, per_it // rollouts, -1)
-            labels = planner.label_trajectories(model, traj(it_obs), None, traj(it_keys))
-            return labels.reshape(per_it, -1)[cols]
-        starts = None
-        if start == "learner":
-            actions = jax.vmap(lambda o: learner.act(params, o, None))(it_obs)
-            starts = jax.vmap(lambda a: learner_warm_starts(a, planner.config.horizon, planner.initial_mean[0]))(
-                actions.reshape(rollouts, per_it // rollouts, -1)
-            )
-            starts = starts.reshape(per_it, *starts.shape[2:])[cols]
-        return planner.relabel_keyed(model, it_obs[cols], it_keys[cols], starts)
+        actions = jax.vmap(jax.vmap(lambda o: learner.act(params, o, None)))(it_obs)
+        return supervisor.label(labeller, it_obs, actions, it_keys)[1]
 
     return jax.lax.map(one, (obs, history, keys))
 
@@ -97,21 +86,36 @@ def _theorem1(states, mask, env, f, history, theta_star) -> dict:
     return out
 
 
-def compute_regret(cfg, env, state, key, states_per_iteration: int | None = None, noise_floor_states: int = 10) -> dict:
-    """Regret analysis of a FitState after ``state.iteration`` iterations (pure numbers out)."""
-    sup = make_supervisor(env, cfg.ensemble, cfg.planner)
-    learner = make_learner(cfg.learner, env.observation_size, env.action_size, env.action_low, env.action_high)
+def compute_regret(
+    cfg,
+    env,
+    state,
+    key,
+    states_per_iteration: int | None = None,
+    noise_floor_states: int = 10,
+    *,
+    learner=None,
+    supervisor=None,
+) -> dict:
+    """Regret analysis of a FitState after ``state.iteration`` iterations (pure numbers out).
+    ``learner`` / ``supervisor``: the run's own parts, if it was trained with them (default:
+    those ``cfg`` describes)."""
+    learner = check_learner(default_learner(cfg, env) if learner is None else learner)
+    linear = learner.apply is linear_apply  # the hindsight optimum in closed form
+    sup = check_supervisor(supervisor_from_config(cfg, env) if supervisor is None else supervisor)
     n = int(state.iteration)
     if n < 2:
         raise ValueError(f"regret needs at least 2 completed iterations, the run has {n}")
     if noise_floor_states < 1:
         raise ValueError(f"noise_floor_states must be >= 1, got {noise_floor_states}")
-    per_it = env.horizon * cfg.rollouts_per_iteration
+    rollouts, horizon = cfg.rollouts_per_iteration, env.horizon
+    per_it = horizon * rollouts
     take = per_it if states_per_iteration is None else min(per_it, states_per_iteration)
     if take < 1:
         raise ValueError(f"states_per_iteration must be >= 1, got {states_per_iteration}")
     sel_key, floor_key = jax.random.split(key)
-    # An unbiased subsample of each S_i keeps the final relabel affordable on a CPU.
+    # An unbiased subsample of each S_i keeps the regret's fits small; every state is labelled
+    # (a supervisor may label a state from its trajectory), and the subsample's labels kept.
     cols = jnp.sort(jax.random.permutation(sel_key, per_it)[:take]) if take < per_it else jnp.arange(per_it)
     rows = jnp.arange(n)[:, None] * per_it + cols[None, :]  # aggregate rows [n, take]
     iteration_obs = state.dagger.data["obs"][: n * per_it].reshape(n, per_it, -1)
@@ -122,24 +126,22 @@ def compute_regret(cfg, env, state, key, states_per_iteration: int | None = None
     low, high = jnp.asarray(env.action_low), jnp.asarray(env.action_high)
     applied = lambda p, s: jnp.clip(learner.apply(p, s), low, high)
 
-    final_model = sup.ensemble.dynamics_model(state.labeller)  # psi_N: it labelled S_N
-    # ... with the label budget S_N was labelled with (a label schedule's, when it was far)
-    planner = make_planner(env, cfg.planner.labelling_while_far()) if bool(state.labelled_far) else sup.planner
-    keys = row_keys(state.label_key, jnp.arange(n * per_it)).reshape(n, per_it, -1)
-    rollouts = cfg.rollouts_per_iteration
-    label = jax.jit(lambda m, x, h, k, c: _labels_at(planner, learner, m, x, h, k, c, rollouts))
+    # psi_N: what labelled S_N (its label schedule's budget included), with S_N's keys
+    trajectories = iteration_obs.reshape(n, rollouts, horizon, -1)
+    keys = row_keys(state.label_key, jnp.arange(n * per_it)).reshape(n, rollouts, horizon, -1)
+    label = jax.jit(lambda lab, x, h, k: _labels(sup, learner, lab, x, h, k).reshape(n, per_it, -1))
     t0 = time.perf_counter()
-    final_labels = jax.block_until_ready(label(final_model, iteration_obs, history, keys, cols))
+    final_labels = jax.block_until_ready(label(state.labeller, trajectories, history, keys))[:, cols]
     relabel_seconds = time.perf_counter() - t0
     k = min(noise_floor_states, take)
-    fresh = jax.random.split(floor_key, n * per_it).reshape(n, per_it, -1)
-    again = label(final_model, iteration_obs, history, fresh, cols[:k])
+    fresh = jax.random.split(floor_key, n * per_it).reshape(n, rollouts, horizon, -1)
+    again = label(state.labeller, trajectories, history, fresh)[:, cols[:k]]
 
     losses = regret.per_iteration_losses(applied, history, states, final_labels, mask)
     score_all = jax.jit(
         jax.vmap(lambda p: regret.per_iteration_losses(applied, p, states, final_labels, mask, stacked=False))
     )
-    if cfg.learner.kind == "linear":
+    if linear:
         points = np.arange(1, n + 1)
         thetas = regret.running_hindsight_linear(states, final_labels, mask)
     else:
@@ -165,7 +167,7 @@ def compute_regret(cfg, env, state, key, states_per_iteration: int | None = None
         "iterations": n,
         "states_per_iteration": int(take),
         "noise_floor_states_per_iteration": int(k),
-        "final_supervisor": "the ensemble that labelled S_N (before the last retrain)",
+        "final_supervisor": "the supervisor that labelled S_N (before the last update)",
         "relabel_seconds": relabel_seconds,
         "loss_theta_i": np.asarray(losses).tolist(),
         "n": points.tolist(),
@@ -175,7 +177,7 @@ def compute_regret(cfg, env, state, key, states_per_iteration: int | None = None
         "label_noise_floor": np.asarray(floor).tolist(),
         "growth_exponent": float(regret.growth_exponent(curve, n=points)),
     }
-    if cfg.learner.kind == "linear":
+    if linear:
         out["theorem1"] = _theorem1(states, mask, env, f, history, jax.tree.map(lambda t: t[-1], thetas))
     return out
 
@@ -215,17 +217,38 @@ def plot_regret(result: dict, path: str, title: str) -> str:
 
 
 def analyse_run(
-    run_dir: str, states_per_iteration: int | None = None, seed: int = 0, noise_floor_states: int = 10
+    run_dir: str,
+    states_per_iteration: int | None = None,
+    seed: int = 0,
+    noise_floor_states: int = 10,
+    *,
+    env=None,
+    learner=None,
+    supervisor=None,
 ) -> dict:
-    """Restore ``run_dir``'s last checkpoint, compute the regret, write JSON + PNG."""
-    cfg, env, state, _ = runs.restore_run(run_dir)
-    if cfg.algo != "fit":
-        raise ValueError(f"regret is defined for FIT runs; {run_dir!r} is a {cfg.algo} run")
-    result = compute_regret(cfg, env, state, jax.random.PRNGKey(seed), states_per_iteration, noise_floor_states)
-    with open(os.path.join(run_dir, "regret.json"), "w") as f:
-        json.dump(result, f)
-    plot_regret(result, os.path.join(run_dir, "regret.png"), f"FIT regret, {cfg.env}, {cfg.learner.kind} learner")
+    """Restore ``run_dir``'s last checkpoint, compute the regret, write JSON + PNG. ``env``,
+    ``learner``, ``supervisor``: the run's own parts, if it was trained with them."""
+    algo = config_from_dict(runs.read_run_config(run_dir)["config"]).algo
+    if algo != "fit":
+        raise ValueError(f"regret is defined for FIT runs; {run_dir!r} is a {algo} run")
+    cfg, env, state, _ = runs.restore_run(run_dir, env, learner, supervisor)
+    result = compute_regret(
+        cfg,
+        env,
+        state,
+        jax.random.PRNGKey(seed),
+        states_per_iteration,
+        noise_floor_states,
+        learner=learner,
+        supervisor=supervisor,
+    )
+    runs.write_json_atomic(os.path.join(run_dir, "regret.json"), result, indent=None)
+    plot_regret(result, os.path.join(run_dir, "regret.png"), f"FIT regret, {cfg.env}, {_learner_name(cfg, learner)}")
     return result
+
+
+def _learner_name(cfg, learner) -> str:
+    return f"{cfg.learner.kind} learner" if learner is None else f"{type(learner).__name__} learner"
 
 
 def main(argv=None) -> int:
@@ -239,14 +262,14 @@ def main(argv=None) -> int:
         "--states-per-iteration",
         type=int,
         default=None,
-        help="label a random subsample of each iteration's states (default: all)",
+        help="analyse a random subsample of each iteration's states (default: all; every state is "
+        "still labelled, as a supervisor may label a state from its trajectory)",
     )
     p.add_argument(
         "--noise-floor-states",
         type=int,
         default=10,
-        help="states per iteration labelled twice by the final supervisor, with "
-        "different keys, for the label-noise floor",
+        help="states per iteration whose labels by the final supervisor with other keys give the label-noise floor",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the subsample and the floor's keys")
     args = p.parse_args(argv)

@@ -2,16 +2,17 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import platform
-from collections.abc import Iterable
+import secrets
+import socket
+from collections.abc import Iterable, Iterator
 from typing import Any
 
 import numpy as np
-
-from fitjax.algorithms.config import ALGORITHM_VERSION
 
 METRICS_FILE = "metrics.jsonl"
 CONFIG_FILE = "config.json"
@@ -19,7 +20,142 @@ VERSIONS_FILE = "versions.json"
 SUMMARY_FILE = "summary.json"
 EVALUATED = ("learner", "supervisor", "pets")  # the policies of fitjax.algorithms.evaluation's protocol
 CHECKPOINT_DIR = "checkpoints"
-MACHINE_KEYS = ("seconds", "load_average", "cores")  # metrics about the machine, not the computation
+MACHINE_KEYS = ("seconds", "load_average", "cores", "vmapped_seeds")  # metrics about the machine, not the computation
+LOCK_FILE = ".lock"
+
+
+class RunFolderError(ValueError):
+    """A run folder cannot be created, locked or read; the message is one line naming the path."""
+
+
+def write_json_atomic(path: str, obj: Any, *, indent: int | None = 2, sort_keys: bool = False) -> None:
+    """Write ``obj`` as JSON to ``path`` so that a reader (or a crash) sees either the old file
+    or the whole new one: a temporary file in the same folder is written, synced and then
+    renamed over ``path``."""
+    text = json.dumps(obj, indent=indent, sort_keys=sort_keys) + "\n"  # fails before any file is touched
+    _replace_file(os.fspath(path), text.encode())
+
+
+def _replace_file(path: str, data: bytes) -> None:
+    """Replace ``path`` by a file holding ``data``, atomically (write a temporary file beside it,
+    sync it, rename it over ``path``, sync the folder)."""
+    folder = os.path.dirname(path) or "."
+    tmp = os.path.join(folder, f".{os.path.basename(path)}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    _fsync_dir(folder)
+
+
+def _fsync_dir(folder: str) -> None:
+    """Make a rename in ``folder`` durable (best effort: not every system can sync a folder)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def prepare_run_dir(path: str) -> str:
+    """Create the run folder ``path`` (and its parents) if missing and return ``path``. Raises
+    :class:`RunFolderError` when ``path`` or a parent is a file, or the folder cannot be
+    created or written."""
+    path = os.fspath(path)
+    if not path:
+        raise RunFolderError("cannot create run folder '': the path is empty")
+    try:
+        os.makedirs(path, exist_ok=True)
+    except (FileExistsError, NotADirectoryError) as err:
+        raise RunFolderError(f"cannot create run folder {path!r}: {_blocking_component(path, err)}") from err
+    except PermissionError as err:
+        where = f" in {os.path.dirname(err.filename)!r}" if err.filename else ""
+        raise RunFolderError(f"cannot create run folder {path!r}: permission denied{where}") from err
+    except OSError as err:
+        raise RunFolderError(f"cannot create run folder {path!r}: {err.strerror or err}") from err
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise RunFolderError(f"cannot write to run folder {path!r}: permission denied")
+    return path
+
+
+def _blocking_component(path: str, err: OSError) -> str:
+    """Why ``path`` cannot be a folder: the first of it and its parents that exists and is not one."""
+    chain, p = [], os.path.normpath(path)
+    while p and p not in chain:
+        chain.append(p)
+        p = os.path.dirname(p)
+    for p in reversed(chain):
+        if os.path.lexists(p) and not os.path.isdir(p):
+            return f"{p!r} is a file" if os.path.isfile(p) else f"{p!r} is not a folder"
+    return err.strerror or str(err)
+
+
+def _lock_holder(fd: int) -> str:
+    """``pid N on HOST`` as the holder of a lock wrote it into the lock file, or ``pid unknown``."""
+    try:
+        os.lseek(fd, 0, os.SEEK_SET)
+        pid, _, host = os.read(fd, 512).decode("utf-8", "replace").strip().partition(" ")
+    except OSError:
+        pid, host = "", ""
+    if not pid.isdigit():
+        return "pid unknown"
+    return f"pid {pid} on {host}" if host else f"pid {pid}"
+
+
+@contextlib.contextmanager
+def lock_run(run_dir: str) -> Iterator[str]:
+    """Hold an exclusive lock on the run folder ``run_dir`` (which must exist) while this
+    process writes it; yields the lock file's path.
+
+    The lock is an ``fcntl.flock`` on ``run_dir/.lock``, taken without waiting: when another
+    process (or another ``lock_run`` of this one) holds it, :class:`RunFolderError` names that
+    process at once. It is released on leaving the block, exceptions included, and by the
+    system when the process dies, so a ``.lock`` file left behind never blocks a later run."""
+    import fcntl
+
+    run_dir = os.fspath(run_dir)
+    if not os.path.isdir(run_dir):
+        raise RunFolderError(f"cannot lock run folder {run_dir!r}: no such folder")
+    path = os.path.join(run_dir, LOCK_FILE)
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    except OSError as err:
+        raise RunFolderError(f"cannot lock run folder {run_dir!r}: {path!r}: {err.strerror or err}") from err
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError as err:
+            raise RunFolderError(
+                f"{run_dir!r} is being written by another process ({_lock_holder(fd)}); "
+                "wait for it to finish or use another --out"
+            ) from err
+        except OSError as err:
+            raise RunFolderError(f"cannot lock run folder {run_dir!r}: {path!r}: {err.strerror or err}") from err
+        try:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()} {socket.gethostname()}\n".encode(), 0)
+        except OSError:
+            pass  # the note is only for the message; the flock is the lock
+        try:
+            yield path
+        finally:
+            with contextlib.suppress(OSError):
+                os.ftruncate(fd, 0)  # still locked: nobody reads a half-cleared note
+            fcntl.flock(fd, fcntl.LOCK_UN)
+    finally:
+        os.close(fd)
 
 
 def git_state(directory: str | None = None) -> dict[str, str]:
@@ -95,6 +231,8 @@ def versions() -> dict[str, str]:
         except PackageNotFoundError:
             out[pkg] = "not installed"
     out.update(git_state())
+    from fitjax.algorithms.config import ALGORITHM_VERSION  # here: reading a run folder needs no JAX
+
     out["fitjax-algorithm"] = str(ALGORITHM_VERSION)
     return out
 
@@ -121,8 +259,7 @@ def record_resume(run_dir: str, iteration: int) -> dict:
     entry.update({k: v for k, v in now.items() if k in saved and saved[k] != v and not k.startswith("fitjax-")})
     saved = {**now, **saved} if saved else now
     saved["resumed"] = [*saved.get("resumed", []), entry]
-    with open(path, "w") as f:
-        json.dump(saved, f, indent=2)
+    write_json_atomic(path, saved)
     return entry
 
 
@@ -147,36 +284,143 @@ def to_python(metrics: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def append_metrics(run_dir: str, rows: Iterable[dict[str, Any]]) -> None:
-    with open(os.path.join(run_dir, METRICS_FILE), "a") as f:
-        f.writelines(json.dumps(row) + "\n" for row in rows)
-
-
-def read_metrics(run_dir: str) -> list[dict[str, Any]]:
-    path = os.path.join(run_dir, METRICS_FILE)
-    if not os.path.exists(path):
-        raise FileNotFoundError(f"no {METRICS_FILE} in {run_dir!r}: is it a fitjax run folder?")
-    rows = []
-    with open(path) as f:
-        for n, line in enumerate(f, 1):
-            line = line.strip()
-            if not line:
-                continue
-            try:
-                rows.append(json.loads(line))
-            except json.JSONDecodeError as err:
-                raise ValueError(f"{path}:{n}: corrupt metrics line ({err})") from err
+def _read_rows(path: str) -> list[dict[str, Any]]:
+    """The rows of the metrics file ``path``, leaving out a partial last line: one without its
+    newline that is not a JSON object (what a crash mid-write leaves)."""
+    with open(path, "rb") as f:
+        lines = f.read().split(b"\n")
+    tail = lines.pop()  # after the last newline: b"" when the file ends with one
+    rows = [_metrics_row(path, n, raw) for n, raw in enumerate(lines, 1) if raw.strip()]
+    if tail.strip():
+        with contextlib.suppress(RunFolderError):
+            rows.append(_metrics_row(path, len(lines) + 1, tail))
     return rows
 
 
+def _metrics_row(path: str, n: int, raw: bytes) -> dict[str, Any]:
+    try:
+        row = json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise RunFolderError(f"{path}:{n}: corrupt metrics line ({err})") from err
+    if not isinstance(row, dict):
+        raise RunFolderError(f"{path}:{n}: corrupt metrics line (a JSON {type(row).__name__}, not an object)")
+    return row
+
+
+def repair_metrics(run_dir: str) -> int:
+    """Drop a partial last line of ``run_dir``'s metrics (no newline and not a JSON object: what
+    a crash mid-write leaves) so that appending continues on a line of its own; a whole last
+    row that lacks its newline gets one. Returns the number of bytes dropped (0 when there was
+    nothing to repair or there is no metrics file). Only the last line is looked at: a corrupt
+    line before it still makes :func:`read_metrics` raise."""
+    path = os.path.join(run_dir, METRICS_FILE)
+    try:
+        f = open(path, "r+b")
+    except FileNotFoundError:
+        return 0
+    with f:
+        size = f.seek(0, os.SEEK_END)
+        start, chunk = size, 1 << 16
+        while start > 0:  # find where the last line begins, reading backwards
+            step = min(chunk, start)
+            f.seek(start - step)
+            newline = f.read(step).rfind(b"\n")
+            if newline >= 0:
+                start = start - step + newline + 1
+                break
+            start -= step
+        f.seek(start)
+        tail = f.read()
+        if not tail:
+            return 0
+        try:
+            _metrics_row(path, 0, tail)
+        except RunFolderError:
+            f.truncate(start)
+            dropped = len(tail)
+        else:
+            f.seek(0, os.SEEK_END)
+            f.write(b"\n")
+            dropped = 0
+        f.flush()
+        os.fsync(f.fileno())
+    return dropped
+
+
+def append_metrics(run_dir: str, rows: Iterable[dict[str, Any]]) -> None:
+    """Append ``rows`` to ``run_dir``'s metrics, one JSON object a line, in a single synced
+    write: a crash leaves at most one partial line, which :func:`read_metrics` ignores and the
+    next append drops first (see :func:`repair_metrics`)."""
+    path = os.path.join(run_dir, METRICS_FILE)
+    data = "".join(json.dumps(row) + "\n" for row in rows).encode()  # fails before the file is touched
+    fd = os.open(path, os.O_RDWR | os.O_APPEND | os.O_CREAT, 0o666)
+    try:
+        size = os.fstat(fd).st_size
+        if size and os.pread(fd, 1, size - 1) != b"\n":
+            repair_metrics(run_dir)
+        view = memoryview(data)
+        while view:
+            view = view[os.write(fd, view) :]
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def read_metrics(run_dir: str) -> list[dict[str, Any]]:
+    """The rows of ``run_dir``'s metrics file, oldest first. A partial last line (no newline and
+    not valid JSON: a crash mid-write) was never written and is left out; any other line that is
+    not a JSON object raises :class:`RunFolderError` naming the file and line. Raises
+    ``FileNotFoundError`` when there is no metrics file."""
+    path = os.path.join(run_dir, METRICS_FILE)
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"no {METRICS_FILE} in {run_dir!r}: is it a fitjax run folder?")
+    return _read_rows(path)
+
+
 def truncate_metrics(run_dir: str, iterations: int) -> None:
-    """Keep only the metrics of the first ``iterations`` iterations (used when resuming)."""
+    """Keep only the metrics of the first ``iterations`` iterations (used when resuming); a
+    partial last line goes too. The file is replaced whole, never left half-written."""
     path = os.path.join(run_dir, METRICS_FILE)
     if not os.path.exists(path):
         return
     rows = [r for r in read_metrics(run_dir) if r.get("iteration", 0) <= iterations]
-    with open(path, "w") as f:
-        f.writelines(json.dumps(row) + "\n" for row in rows)
+    _replace_file(path, "".join(json.dumps(row) + "\n" for row in rows).encode())
+
+
+def read_run_config(run_dir: str) -> dict[str, Any]:
+    """The saved ``config.json`` of the run folder ``run_dir``: a JSON object with at least
+    ``config`` (an object) and ``seed`` (an integer). Raises :class:`RunFolderError` when the
+    file is missing, unreadable, not JSON or lacks those."""
+    path = os.path.join(run_dir, CONFIG_FILE)
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except FileNotFoundError as err:
+        raise RunFolderError(f"{run_dir!r} is not a run folder (missing {CONFIG_FILE})") from err
+    except OSError as err:
+        raise RunFolderError(f"{path}: cannot be read ({err.strerror or err})") from err
+    try:
+        saved = json.loads(data.decode("utf-8"))
+    except UnicodeDecodeError as err:
+        raise RunFolderError(
+            f"{path}: not UTF-8 text (byte {err.start}); the run's configuration is unreadable"
+        ) from err
+    except json.JSONDecodeError as err:
+        raise RunFolderError(
+            f"{path}: not valid JSON (line {err.lineno}, column {err.colno}): {err.msg}; "
+            "the run's configuration is unreadable"
+        ) from err
+    if not isinstance(saved, dict):
+        raise RunFolderError(f"{path}: a JSON {type(saved).__name__}, not an object with 'config' and 'seed'")
+    missing = [k for k in ("config", "seed") if k not in saved]
+    if missing:
+        keys = " and ".join(repr(k) for k in missing)
+        raise RunFolderError(f"{path}: missing {keys}; not a fitjax run configuration")
+    if not isinstance(saved["config"], dict):
+        raise RunFolderError(f"{path}: 'config' is a JSON {type(saved['config']).__name__}, not an object")
+    if not isinstance(saved["seed"], int) or isinstance(saved["seed"], bool):
+        raise RunFolderError(f"{path}: 'seed' is {saved['seed']!r}, not an integer")
+    return saved
 
 
 def summarize_returns(rows: list[dict[str, Any]], key: str, last: int = 3) -> str | None:
@@ -254,8 +498,7 @@ def write_summary(run_dir: str, config, seed: int, rows: list[dict[str, Any]]) -
     except (OSError, ValueError):
         pass
     summary = run_summary(config, seed, rows, commit)
-    with open(os.path.join(run_dir, SUMMARY_FILE), "w") as f:
-        json.dump(summary, f, indent=2)
+    write_json_atomic(os.path.join(run_dir, SUMMARY_FILE), summary)
     return summary
 
 

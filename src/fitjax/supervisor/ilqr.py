@@ -14,6 +14,13 @@ Levenberg-Marquardt regularisation ``Q_uu + μI`` (a failed Cholesky raises μ a
 step), forward pass for every line-search ``α`` at once (``vmap``) with actions clipped to the
 bounds, keep the cheapest if it lowers the cost (μ ↓) else keep the nominal (μ ↑). A fixed
 number of iterations in ``lax.scan`` keeps ``solve`` vmappable over start states.
+
+:class:`ILQRSupervisor` is FIT's improving supervisor on known dynamics
+(:class:`fitjax.protocols.Supervisor`): ``psi_i(s) = clip(iLQR(s) + bias(i))``, with
+``iLQR(s)`` the first action of a solve from ``s`` and zero initial actions (a deterministic
+function of the state) and a bias schedule that stands for the supervisor's convergence rate
+(default ``(c/sqrt(i))·u``, ``u = 1/sqrt(A)``). It has no data: ``observe`` is the identity and
+``update`` only advances ``i``.
 """
 
 from __future__ import annotations
@@ -24,8 +31,11 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+from flax import struct
 
 from fitjax.core.rollout import Trajectory
+from fitjax.protocols import check_env
 from fitjax.supervisor.planner import perfect_model
 
 
@@ -225,19 +235,131 @@ def label_states(ilqr: ILQR, states: jax.Array, init_actions: jax.Array) -> jax.
     return jax.vmap(lambda s: ilqr.solve(s, init_actions)[0][0])(states)
 
 
-def mpc_episode(env, ilqr: ILQR, key: jax.Array, init_actions: jax.Array, steps: int | None = None) -> Trajectory:
+def mpc_episode(
+    env,
+    ilqr: ILQR,
+    key: jax.Array,
+    init_actions: jax.Array,
+    steps: int | None = None,
+    transform: Callable[[jax.Array], jax.Array] | None = None,
+) -> Trajectory:
     """Receding-horizon iLQR in the real env for ``steps`` (default ``env.horizon``) steps:
-    solve from the current state, apply the first action, warm start from the shifted
-    solution. Pure (``lax.scan``); jit it with ``env``/``ilqr``/``steps`` static."""
+    solve from the current state, apply the first action (through ``transform``, e.g. a
+    supervisor's bias and clip), warm start from the shifted solution. Pure (``lax.scan``);
+    jit it with ``env``/``ilqr``/``steps`` static."""
     state = env.reset(key)
+    transform = (lambda u: u) if transform is None else transform
 
     def body(carry, _):
         state, warm = carry
         actions, _ = ilqr.solve(state.obs, warm)
-        next_state = env.step(state, actions[0])
-        return (next_state, shift(actions)), (state.obs, actions[0], next_state.reward, next_state.obs)
+        action = transform(actions[0])
+        next_state = env.step(state, action)
+        return (next_state, shift(actions)), (state.obs, action, next_state.reward, next_state.obs)
 
     _, (obs, actions, rewards, next_obs) = jax.lax.scan(
         body, (state, jnp.asarray(init_actions, jnp.float32)), None, length=env.horizon if steps is None else steps
     )
     return Trajectory(obs=obs, actions=actions, rewards=rewards, next_obs=next_obs, returns=jnp.sum(rewards))
+
+
+# --------------------------------------------------------------------------------------
+# The improving iLQR supervisor (fitjax.protocols.Supervisor)
+# --------------------------------------------------------------------------------------
+
+
+def decaying_bias(scale: float, action_size: int) -> Callable[[jax.Array], jax.Array]:
+    """``i -> (scale/sqrt(i))·u`` with the fixed unit direction ``u = 1/sqrt(A)`` (``[A]``)."""
+    direction = np.full((action_size,), 1.0 / np.sqrt(action_size), np.float32)
+    return lambda i: scale / jnp.sqrt(jnp.asarray(i, jnp.float32)) * direction
+
+
+@struct.dataclass
+class ILQRSupervisorState:
+    """psi_i of the iLQR supervisor: only its iteration ``i`` (int32, 1 for psi_1)."""
+
+    iteration: jax.Array
+
+
+class ILQRSupervisor:
+    """``psi_i(s) = clip(iLQR(s) + bias(i))`` on known dynamics, as FIT's supervisor.
+
+    ``bias(i) -> [A]`` is any jittable schedule of the (traced, 1-based) iteration; by default
+    :func:`decaying_bias` with ``bias_scale`` (``c``; 0 gives plain iLQR). ``clip`` keeps labels
+    in the action bounds. With ``report_actions`` the label metrics also carry the raw iLQR
+    actions ``ilqr_actions [R, T, A]`` (so psi_j of the same states is exact without another
+    solve: :meth:`finish`).
+    """
+
+    def __init__(
+        self,
+        env,
+        config: ILQRConfig = ILQRConfig(),
+        bias: Callable[[jax.Array], jax.Array] | None = None,
+        bias_scale: float = 1.0,
+        clip: bool = True,
+        terminal_cost: Callable[[jax.Array], jax.Array] | None = None,
+        report_actions: bool = False,
+    ):
+        check_env(env, planning=True)
+        if bias is None and bias_scale < 0:
+            raise ValueError(f"bias_scale must be >= 0, got {bias_scale}")
+        self.env = env
+        self.config = config
+        self.ilqr = make_ilqr(env, config, terminal_cost)
+        self.bias = decaying_bias(bias_scale, env.action_size) if bias is None else bias
+        self.clip = clip
+        self.report_actions = report_actions
+        self.low = np.asarray(env.action_low, np.float32)
+        self.high = np.asarray(env.action_high, np.float32)
+
+    # ------------------------------------------------------------------ the protocol
+    def init(self, key: jax.Array, capacity: int) -> ILQRSupervisorState:
+        """psi_1 (known dynamics: no key or data needed)."""
+        del key, capacity
+        return ILQRSupervisorState(iteration=jnp.ones((), jnp.int32))
+
+    def label(self, state: ILQRSupervisorState, obs, actions, keys):
+        """``clip(iLQR(s) + bias(i))`` at every state of ``obs [R, T, O]`` (each solved from zero
+        initial actions; the learner's ``actions`` and the ``keys`` are not used)."""
+        del actions, keys
+        flat = obs.reshape((-1, obs.shape[-1]))
+        plans, info = jax.vmap(lambda s: self.ilqr.solve(s, zero_actions(self.env, self.config)))(flat)
+        raw = plans[:, 0].reshape(obs.shape[:-1] + (self.env.action_size,))
+        bias_norm = jnp.linalg.norm(self.bias(state.iteration))
+        metrics = {"label_ilqr_cost": jnp.mean(info.cost), "label_bias_norm": bias_norm}
+        if self.report_actions:
+            metrics["ilqr_actions"] = raw
+        return state, self.finish(state, raw), metrics
+
+    def labeller(self, state: ILQRSupervisorState) -> ILQRSupervisorState:
+        return state
+
+    def observe(self, state: ILQRSupervisorState, trajectories: Trajectory) -> ILQRSupervisorState:
+        """Known dynamics: nothing to learn from transitions."""
+        del trajectories
+        return state
+
+    def update(self, state: ILQRSupervisorState, key: jax.Array) -> tuple[ILQRSupervisorState, dict]:
+        """psi_{i+1}: the next step of the bias schedule."""
+        del key
+        new = state.replace(iteration=state.iteration + 1)
+        return new, {"supervisor_iteration": new.iteration}
+
+    def act(self, state: ILQRSupervisorState, obs, key):
+        """``psi_i(obs)``: the label of one state."""
+        del key
+        plan, _ = self.ilqr.solve(obs, zero_actions(self.env, self.config))
+        return self.finish(state, plan[0])
+
+    def episode(self, state: ILQRSupervisorState, reset_key, key) -> Trajectory:
+        """Receding-horizon iLQR (:func:`mpc_episode`, warm started) acting ``clip(u + bias(i))``."""
+        del key
+        warm = zero_actions(self.env, self.config)
+        return mpc_episode(self.env, self.ilqr, reset_key, warm, transform=lambda u: self.finish(state, u))
+
+    # ------------------------------------------------------------------ iLQR specifics
+    def finish(self, state: ILQRSupervisorState, raw: jax.Array) -> jax.Array:
+        """psi_i from raw iLQR actions ``[..., A]``: ``clip(raw + bias(i))``."""
+        label = raw + self.bias(state.iteration)
+        return jnp.clip(label, self.low, self.high) if self.clip else label

@@ -329,7 +329,7 @@ def perfect_model(env) -> Any:
     def one(obs, action):
         qpos, qvel = env.qpos_qvel_from_obs(obs)
         data = env.pipeline_step(env.pipeline_init(qpos, qvel), action)
-        return env._observe(data)
+        return env.observe(data)
 
     def predict(params, obs, action, key):
         del params, key

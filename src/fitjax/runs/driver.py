@@ -1,0 +1,389 @@
+"""The training driver: one run folder per seed, trained as one compiled program.
+
+:func:`train` is what ``train.py``, the study, the benchmarks and users' scripts call. It
+prepares (or resumes) a run folder per seed, builds the algorithm once, vmaps ``init``, ``step``
+and the evaluations over the seeds (one seed: no vmap), and after each iteration evaluates what
+is due, appends one ``metrics.jsonl`` row per seed, calls the callbacks, and saves a checkpoint
+per seed every ``checkpoint_every`` iterations. Each folder is an ordinary run: resumable and
+extendable on its own or with the others.
+
+Every run folder is locked while the driver writes it (a second writer gets a one-line error);
+a metrics row cut off by a crash is dropped on resume, as a corrupt checkpoint is skipped.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import jax
+import numpy as np
+from tqdm import tqdm
+
+from fitjax.algorithms.build import make_algorithm
+from fitjax.algorithms.config import RunConfig, config_from_dict, setting_paths
+from fitjax.runs import checkpoint, folder, loggers, restore
+
+# A callback gets the iteration just completed and one metrics row per seed (seed order).
+Callback = Callable[[int, list[dict[str, Any]]], None]
+# A finisher gets a finished run's folder and configuration (the regret analysis, say).
+Finisher = Callable[[str, RunConfig], None]
+SHOWN = ("collection_return", "learner_return", "supervisor_return", "pets_return")
+
+
+class TrainError(Exception):
+    """A problem with the run asked for, reported as one line (the CLI exits with code 2)."""
+
+
+@dataclasses.dataclass
+class SeedFolder:
+    """One seed's run folder and how this invocation continues it."""
+
+    seed: int
+    out: str
+    previous_iterations: list[int] = dataclasses.field(default_factory=list)
+    start: int = 0
+
+    @property
+    def checkpoint_dir(self) -> str:
+        return os.path.join(os.path.abspath(self.out), folder.CHECKPOINT_DIR)
+
+
+def seed_folders(out_dir: str, seeds: Sequence[int]) -> list[str]:
+    """The run folder of each seed: ``out_dir`` itself for one seed, ``out_dir.format(seed=s)``
+    when it holds ``{seed}``, else ``out_dir/seed-<s>``."""
+    if "{seed}" in out_dir:
+        return [out_dir.format(seed=s) for s in seeds]
+    if len(seeds) == 1:
+        return [out_dir]
+    return [os.path.join(out_dir, f"seed-{s}") for s in seeds]
+
+
+def _parts_record(env, learner, supervisor) -> dict[str, str]:
+    """Which parts of a run are the user's own objects (a resume needs them passed again)."""
+    name = lambda x: f"{type(x).__module__}.{type(x).__qualname__}"
+    parts = {"env": env, "learner": learner, "supervisor": supervisor}
+    return {k: name(v) for k, v in parts.items() if v is not None}
+
+
+def config_differences(saved: RunConfig, given: RunConfig) -> list[str]:
+    """``path: saved -> given`` for each setting (but the iteration count) that differs."""
+    a = dict(setting_paths(saved))
+    b = dict(setting_paths(given))
+    return [
+        f"{k}={json.dumps(a[k])} (saved) vs {json.dumps(b.get(k))}" for k in a if k != "iterations" and a[k] != b.get(k)
+    ]
+
+
+def _write_record(run: SeedFolder, config: RunConfig, parts: dict[str, str]) -> None:
+    record = {"config": dataclasses.asdict(config), "seed": run.seed}
+    if run.previous_iterations:
+        record["extended_from"] = run.previous_iterations
+    if parts:
+        record["own_parts"] = parts
+    folder.write_json_atomic(os.path.join(run.out, folder.CONFIG_FILE), record, sort_keys=True)
+
+
+def _plan_new(run: SeedFolder, config: RunConfig, parts: dict[str, str]) -> None:
+    if os.path.exists(os.path.join(run.out, folder.METRICS_FILE)):
+        raise TrainError(f"{run.out!r} already holds a run; resume it (--resume) or choose another --out")
+    _write_record(run, config, parts)
+    folder.write_json_atomic(os.path.join(run.out, folder.VERSIONS_FILE), folder.versions())
+
+
+def saved_config(run_dir: str) -> tuple[dict, RunConfig]:
+    """A run folder's ``config.json`` record and its :class:`RunConfig` (one-line errors)."""
+    saved = folder.read_run_config(run_dir)
+    try:
+        return saved, config_from_dict(saved["config"])
+    except (KeyError, TypeError, ValueError) as err:
+        path = os.path.join(run_dir, folder.CONFIG_FILE)
+        raise TrainError(f"{path}: not a configuration this fitjax reads ({err!r})") from None
+
+
+def _plan_resume(run: SeedFolder, config: RunConfig, parts: dict[str, str]) -> RunConfig:
+    """The saved configuration with ``config``'s iteration count; refuses a contradiction, a
+    shrink, or a run whose own parts were not passed again."""
+    saved, saved_cfg = saved_config(run.out)
+    if saved["seed"] != run.seed:
+        raise TrainError(f"--resume: {run.out!r} holds seed {saved['seed']}, not seed {run.seed}")
+    differences = config_differences(saved_cfg, config)
+    if differences:
+        raise TrainError(
+            f"--resume: {run.out!r} was trained with other settings: {'; '.join(differences)}. "
+            "Drop the contradicting options, or start a new run with another --out"
+        )
+    missing = sorted(set(saved.get("own_parts", {})) - set(parts))
+    if missing:
+        raise TrainError(
+            f"--resume: {run.out!r} was trained with its own {', '.join(missing)} "
+            f"({', '.join(saved['own_parts'][m] for m in missing)}); resume it from Python with "
+            "fitjax.runs.train(..., resume=True) and the same objects"
+        )
+    run.previous_iterations = [int(n) for n in saved.get("extended_from", [])]
+    done = checkpoint.latest_step(run.checkpoint_dir) or 0
+    if config.iterations < saved_cfg.iterations:
+        hint = f"pass --iterations {saved_cfg.iterations} to continue it (with --stop-after to stop early), or more"
+        raise TrainError(
+            f"--resume: the run in {run.out!r} is sized for {saved_cfg.iterations} iterations ({done} done) and "
+            f"cannot shrink to {config.iterations}; {hint} to extend it"
+        )
+    if config.iterations > saved_cfg.iterations:
+        run.previous_iterations.append(saved_cfg.iterations)
+    return dataclasses.replace(saved_cfg, iterations=config.iterations)
+
+
+def _stack(states: list[Any]) -> Any:
+    return jax.tree.map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *states)
+
+
+def _index(tree: Any, i: int) -> Any:
+    return jax.tree.map(lambda x: x[i], tree)
+
+
+class _Program:
+    """The algorithm's functions, vmapped over seeds when there are several, compiled once."""
+
+    def __init__(self, algorithm, num_seeds: int):
+        self.batched = num_seeds > 1
+        wrap = (lambda f: jax.jit(jax.vmap(f))) if self.batched else jax.jit
+        self.init = wrap(algorithm.init)
+        self._step = wrap(algorithm.step)
+        self._evaluations = [(e, wrap(e.evaluate)) for e in algorithm.evaluations]
+        self.step = None
+        self.evaluations: list = []
+
+    def compile(self, state, start: int, stop: int, last: int) -> dict[str, float]:
+        """Compile the step and each evaluation due in iterations ``start+1 .. stop``; the
+        seconds each took (what a cold start costs)."""
+        seconds = {}
+        t0 = time.perf_counter()
+        self.step = self._step.lower(state).compile()
+        seconds["step"] = time.perf_counter() - t0
+        for evaluation, fn in self._evaluations:
+            if any(evaluation.is_due(i, last) for i in range(start + 1, stop + 1)):
+                t0 = time.perf_counter()
+                self.evaluations.append((evaluation, fn.lower(state).compile()))
+                seconds[f"{evaluation.who} evaluation"] = time.perf_counter() - t0
+        return seconds
+
+    def rows(self, tree: Any, n: int) -> list[dict[str, Any]]:
+        """Per-seed JSON-friendly metrics of a (batched) metrics dict."""
+        tree = jax.device_get(tree)
+        if not self.batched:
+            return [folder.to_python(tree)]
+        return [folder.to_python(_index(tree, i)) for i in range(n)]
+
+
+def _start_states(runs: list[SeedFolder], program: _Program, config, env, algorithm, resume: bool, parts, say):
+    """The states to continue from: fresh, or each folder's newest checkpoint that restores."""
+    keys = np.stack([np.asarray(jax.random.PRNGKey(r.seed)) for r in runs])
+    fresh = program.init(keys if program.batched else keys[0])
+    if not resume:
+        return fresh
+    like = jax.eval_shape(algorithm.init, jax.random.PRNGKey(0))
+    states = []
+    for i, run in enumerate(runs):
+        if not checkpoint.all_steps(run.checkpoint_dir):
+            say(f"note: {run.out}: no checkpoint yet; starting it from iteration 0", err=True)
+            folder.truncate_metrics(run.out, 0)
+            states.append(_index(fresh, i) if program.batched else fresh)
+            continue
+        state, run.start, skipped = restore.restore_latest(
+            run.checkpoint_dir, config, env, run.previous_iterations, like=like, **parts
+        )
+        if skipped:
+            say(checkpoint.describe_skipped(run.checkpoint_dir, skipped, run.start), err=True)
+            aside = checkpoint.set_aside(run.checkpoint_dir, [s for s, _ in skipped])
+            say(f"note: moved the skipped checkpoint(s) to {aside}; iterations after {run.start} run again", err=True)
+        dropped = folder.repair_metrics(run.out)
+        if dropped:
+            say(f"note: {run.out}: dropped a metrics row cut off mid-write ({dropped} bytes)", err=True)
+        folder.truncate_metrics(run.out, run.start)
+        folder.record_resume(run.out, run.start)
+        states.append(state)
+    starts = {r.start for r in runs}
+    if len(starts) > 1:
+        listing = ", ".join(f"{r.out}: {r.start}" for r in runs)
+        raise TrainError(
+            f"--resume: the seeds' newest checkpoints are at different iterations ({listing}); resume each alone"
+        )
+    return _stack(states) if program.batched else states[0]
+
+
+def train(
+    config: RunConfig,
+    out_dir: str,
+    *,
+    seeds: Sequence[int] = (0,),
+    resume: bool = False,
+    env=None,
+    learner=None,
+    supervisor=None,
+    checkpoint_every: int = 5,
+    stop_after: int | None = None,
+    callbacks: Sequence[Callback] = (),
+    logger: str = "none",
+    progress: bool = True,
+    plot: bool = True,
+    on_finish: Sequence[Finisher] = (),
+    echo: Callable[[str], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Train ``config`` for each of ``seeds`` into its run folder (:func:`seed_folders`), as one
+    vmapped program; returns each seed's ``summary.json``.
+
+    ``resume`` continues the folders from their newest checkpoints (a larger
+    ``config.iterations`` extends them). ``env``, ``learner``, ``supervisor``: your own parts
+    (default: built from ``config``). ``callbacks`` are called after every iteration with the
+    iteration and one metrics row per seed, ``on_finish`` with each run folder and the config once
+    the run has completed all its iterations. ``stop_after`` stops (with a checkpoint) after that
+    many iterations of this call. Errors about the run asked for raise :class:`TrainError`."""
+    say = _printer(echo, progress)
+    seeds = [int(s) for s in seeds]
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise TrainError(f"seeds must be distinct and at least one, got {seeds}")
+    if checkpoint_every < 1 or (stop_after is not None and stop_after < 1):
+        raise TrainError("checkpoint_every and stop_after must be >= 1")
+    loggers.require(logger)
+    if env is not None:
+        from fitjax import envs
+
+        config = dataclasses.replace(config, env=envs.task_name(env)) if config.env != envs.task_name(env) else config
+    config.validate()
+    parts = _parts_record(env, learner, supervisor)
+    if not resume and env is None:  # a task that cannot be built fails before any folder is written
+        from fitjax.algorithms.build import make_env
+
+        env = make_env(config)
+    runs = [SeedFolder(seed, out) for seed, out in zip(seeds, seed_folders(out_dir, seeds))]
+    with contextlib.ExitStack() as locks:
+        for run in runs:
+            if resume and not os.path.exists(os.path.join(run.out, folder.CONFIG_FILE)):
+                raise TrainError(f"--resume: {run.out!r} holds no run (missing {folder.CONFIG_FILE})")
+            folder.prepare_run_dir(run.out)
+            locks.enter_context(folder.lock_run(run.out))
+        if resume:
+            config = [_plan_resume(run, config, parts) for run in runs][0]
+        else:
+            for run in runs:
+                _plan_new(run, config, parts)
+        return _train_locked(config, runs, resume, env, learner, supervisor, checkpoint_every, stop_after,
+                             callbacks, logger, progress, plot, on_finish, parts, say)  # fmt: skip
+
+
+def _printer(echo, progress):
+    def say(text: str, err: bool = False) -> None:
+        if echo is not None:
+            echo(text)
+        elif progress or err:
+            print(text, file=sys.stderr if err else sys.stdout)
+
+    return say
+
+
+def _train_locked(config, runs, resume, env, learner, supervisor, checkpoint_every, stop_after, callbacks, logger,
+                  progress, plot, on_finish, parts, say):  # fmt: skip
+    env, algorithm = make_algorithm(config, env, learner, supervisor)
+    extending = [r for r in runs if r.previous_iterations and r.previous_iterations[-1] < config.iterations]
+    for run in runs:  # an extension is recorded before any state changes
+        if run in extending:
+            _write_record(run, config, parts)
+    program = _Program(algorithm, len(runs))
+    t0 = time.perf_counter()
+    object_parts = {"learner": learner, "supervisor": supervisor}
+    state = jax.block_until_ready(_start_states(runs, program, config, env, algorithm, resume, object_parts, say))
+    init_s = time.perf_counter() - t0
+    start = runs[0].start
+    if resume and start:
+        say(f"resumed from checkpoint at iteration {start}")
+    stop = config.iterations if stop_after is None else min(config.iterations, start + stop_after)
+    seconds = {"init": init_s, **program.compile(state, start, stop, config.iterations)}
+    say("compiled in " + ", ".join(f"{k} {v:.1f} s" for k, v in seconds.items()))
+    for run in runs:
+        folder.write_json_atomic(os.path.join(run.out, "compile.json"), {k: round(v, 2) for k, v in seconds.items()})
+    record = {"config": dataclasses.asdict(config)}
+    logs = [
+        loggers.make_logger(logger, r.out, {**record, "seed": r.seed}, resume_step=start if resume else None)
+        for r in runs
+    ]
+    try:
+        state = _iterate(program, state, runs, config, start, stop, checkpoint_every, callbacks, logs, progress, say)
+        return [_finish(r, config, stop, plot, on_finish, logs[i], say) for i, r in enumerate(runs)]
+    finally:
+        for log in logs:
+            log.close()
+
+
+def _iterate(program, state, runs, config, start, stop, checkpoint_every, callbacks, logs, progress, say):
+    n = len(runs)
+    bar = tqdm(
+        range(start, stop),
+        initial=start,
+        total=config.iterations,
+        disable=not progress,
+        dynamic_ncols=True,
+        desc=f"{config.algo}/{config.env}" + (f" x{n} seeds" if n > 1 else ""),
+    )
+    try:
+        for i in bar:
+            t = time.perf_counter()
+            new_state, metrics = program.step(state)
+            for evaluation, evaluate in program.evaluations:
+                if evaluation.is_due(i + 1, config.iterations):
+                    metrics = {**metrics, **evaluate(new_state)}
+            rows = program.rows(metrics, n)
+            seconds = time.perf_counter() - t
+            machine = {"seconds": seconds, **folder.machine_load(), "vmapped_seeds": n}
+            rows = [{**row, **machine} for row in rows]
+            bad = [r.seed for r, row in zip(runs, rows) if row.get("nonfinite")]
+            if bad:
+                for run, row, log in zip(runs, rows, logs):
+                    folder.append_metrics(run.out, [row])
+                    log.log_metrics(i + 1, row)
+                raise TrainError(
+                    f"NaN/inf in training at iteration {i + 1} (seed(s) {bad}; metrics written); the last good "
+                    f"checkpoint is kept in {runs[0].checkpoint_dir}. Try a smaller learning rate or another seed"
+                )
+            if any(row.get("overflowed") for row in rows):
+                raise TrainError("a dataset buffer overflowed: more iterations ran than the run was sized for")
+            state = new_state
+            for run, row, log in zip(runs, rows, logs):
+                folder.append_metrics(run.out, [row])
+                log.log_metrics(i + 1, row)
+            for callback in callbacks:
+                callback(i + 1, rows)
+            shown = {k.split("_")[0][:5]: f"{rows[0][k]:.1f}" for k in SHOWN if rows[0].get(k) is not None}
+            bar.set_postfix({**shown, "s/it": f"{seconds:.1f}"})
+            if (i + 1) % checkpoint_every == 0 or i + 1 == stop:
+                for j, run in enumerate(runs):
+                    checkpoint.save(run.checkpoint_dir, i + 1, _index(state, j) if program.batched else state)
+    finally:
+        bar.close()
+    return state
+
+
+def _finish(run: SeedFolder, config: RunConfig, stop: int, plot: bool, on_finish, log, say):
+    """``summary.json``, the return summaries, the plot, and (run complete) the finishers."""
+    rows = folder.read_metrics(run.out)
+    summary = folder.write_summary(run.out, config, run.seed, rows)
+    for key in SHOWN:
+        line = folder.summarize_returns(rows, key)
+        if line:
+            say(f"{run.out}: {line}")
+    say(folder.format_final(summary))
+    if plot:
+        from fitjax.runs.plotting import plot_returns
+
+        png = plot_returns([run.out], os.path.join(run.out, "returns.png"))
+        say(f"plot: {png}")
+        log.log_image("returns", png, stop)
+    if stop == config.iterations:
+        for finisher in on_finish:
+            finisher(run.out, config)
+    return summary

@@ -1,0 +1,144 @@
+"""The PETS supervisor (:class:`fitjax.protocols.Supervisor`): a probabilistic ensemble plus a
+TS-inf CEM planner, started the PETS way from uniform-random rollouts.
+
+Its state holds the ensemble and its model data (the transitions it is refit on). ``label``
+plans at every visited state with the label settings of :class:`PlannerConfig`; with a label
+schedule (``label_schedule_iterations``) the labels run the larger CEM budget until the
+label-learner gap first falls below ``label_schedule_gap``, and the state remembers whether it
+has (``label_gap_was_small``) and which budget labelled the newest states (``labelled_far``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from fitjax.core.buffer import Buffer, buffer_add, buffer_init
+from fitjax.core.rollout import Trajectory, batched_episodes, uniform_random_policy
+from fitjax.protocols import check_env
+from fitjax.supervisor.ensemble import EnsembleConfig, EnsembleState, make_ensemble
+from fitjax.supervisor.model import DynamicsModel, check_particles
+from fitjax.supervisor.planner import PlannerConfig, make_planner
+
+
+@struct.dataclass
+class PetsSupervisorState:
+    """The ensemble (psi_i), its model data and the label schedule's two flags."""
+
+    ensemble: EnsembleState
+    transitions: Buffer | None  # None in a labeller (what labelling needs, without the data)
+    label_gap_was_small: jax.Array  # bool: the label-learner gap has been below the threshold
+    labelled_far: jax.Array  # bool: the newest labels used the schedule's larger budget
+
+
+def add_transitions(buffer: Buffer, traj: Trajectory) -> Buffer:
+    """Append every (obs, action, next_obs) of a batch of episodes ``[R, H, ...]``."""
+    flat = lambda x: x.reshape((-1,) + x.shape[2:])
+    return buffer_add(buffer, {"obs": flat(traj.obs), "action": flat(traj.actions), "next_obs": flat(traj.next_obs)})
+
+
+class PetsSupervisor:
+    """PETS as FIT's supervisor and as the PETS baseline's controller, for one task."""
+
+    def __init__(self, env, ensemble_config: EnsembleConfig, planner_config: PlannerConfig, random_rollouts: int = 1):
+        check_env(env, planning=True)
+        check_particles(planner_config.num_particles, ensemble_config.num_members)
+        if random_rollouts < 1:
+            raise ValueError(f"random_rollouts must be >= 1, got {random_rollouts}")
+        self.env = env
+        self.random_rollouts = random_rollouts
+        self.ensemble = make_ensemble(
+            ensemble_config, env.observation_size, env.action_size, preprocess=env.model_input
+        )
+        self.planner = make_planner(env, planner_config)
+        self.scheduled = planner_config.scheduled
+        self.far_planner = make_planner(env, planner_config.labelling_while_far()) if self.scheduled else self.planner
+        self.config = planner_config
+
+    # ------------------------------------------------------------------ the protocol
+    def init(self, key: jax.Array, capacity: int) -> PetsSupervisorState:
+        """``random_rollouts`` uniform-random episodes (PETS: 1), then the first model fit."""
+        state, _ = self.start(key, capacity)
+        return state
+
+    def label(self, state: PetsSupervisorState, obs, actions, keys):
+        model = self.model(state)
+        far = ~state.label_gap_was_small
+        if self.scheduled:
+            labels = jax.lax.cond(
+                far,
+                lambda: self.far_planner.label_trajectories(model, obs, actions, keys),
+                lambda: self.planner.label_trajectories(model, obs, actions, keys),
+            )
+        else:
+            labels = self.planner.label_trajectories(model, obs, actions, keys)
+        flat = lambda x: x.reshape((-1, x.shape[-1]))
+        gap = jnp.mean(jnp.sum((flat(labels) - flat(actions)) ** 2, -1))
+        state = state.replace(
+            label_gap_was_small=state.label_gap_was_small | (gap < self.config.label_schedule_gap),
+            labelled_far=far & self.scheduled,
+        )
+        budget = jnp.where(far & self.scheduled, self.config.label_schedule_iterations, self.config.labels.iterations)
+        return state, labels, {"label_cem_iterations": budget}
+
+    def labeller(self, state: PetsSupervisorState) -> PetsSupervisorState:
+        return state.replace(ensemble=state.ensemble.replace(opt_state=None), transitions=None)
+
+    def observe(self, state: PetsSupervisorState, trajectories: Trajectory) -> PetsSupervisorState:
+        return state.replace(transitions=add_transitions(state.transitions, trajectories))
+
+    def update(self, state: PetsSupervisorState, key: jax.Array) -> tuple[PetsSupervisorState, dict]:
+        ensemble, metrics = self.ensemble.train(state.ensemble, state.transitions, key)
+        return state.replace(ensemble=ensemble), {f"model/{k}": v for k, v in metrics.items()} | {
+            "model_size": state.transitions.size
+        }
+
+    def act(self, state: PetsSupervisorState, obs, key):
+        return self.planner.plan(self.model(state), obs, key, self.planner.initial_mean)[0][0]
+
+    def episode(self, state: PetsSupervisorState, reset_key, key) -> Trajectory:
+        return self.planner.mpc_episode(self.model(state), key, reset_key)
+
+    # ------------------------------------------------------------------ PETS specifics
+    def model(self, state: PetsSupervisorState) -> DynamicsModel:
+        """The TS-inf dynamics model the planner propagates particles through."""
+        return self.ensemble.dynamics_model(state.ensemble)
+
+    def empty_transitions(self, capacity: int) -> Buffer:
+        obs = jnp.zeros((self.env.observation_size,), jnp.float32)
+        act = jnp.zeros((self.env.action_size,), jnp.float32)
+        return buffer_init(capacity, {"obs": obs, "action": act, "next_obs": obs})
+
+    def start(self, key: jax.Array, capacity: int) -> tuple[PetsSupervisorState, dict]:
+        """The first supervisor and what its random episodes scored (``random_return``); the
+        model data has room for ``capacity`` more transitions after them."""
+        init_key, roll_key, train_key = jax.random.split(key, 3)
+        ensemble_state = self.ensemble.init(init_key)
+        env = self.env
+        traj = batched_episodes(env, uniform_random_policy(env), None, roll_key, self.random_rollouts)
+        transitions = self.empty_transitions(capacity + self.random_rollouts * env.horizon)
+        transitions = add_transitions(transitions, traj)
+        ensemble_state, metrics = self.ensemble.train(ensemble_state, transitions, train_key)
+        state = PetsSupervisorState(
+            ensemble=ensemble_state,
+            transitions=transitions,
+            label_gap_was_small=jnp.zeros((), bool),
+            labelled_far=jnp.zeros((), bool),
+        )
+        return state, {"random_return": traj.returns.mean(), **metrics}
+
+
+def make_supervisor(
+    env, ensemble_config: EnsembleConfig, planner_config: PlannerConfig, random_rollouts: int = 1
+) -> PetsSupervisor:
+    """The PETS supervisor for ``env`` (the ensemble with the env's model-input hook and the
+    planner over it)."""
+    return PetsSupervisor(env, ensemble_config, planner_config, random_rollouts)
+
+
+def supervisor_from_config(config: Any, env) -> PetsSupervisor:
+    """The PETS supervisor a :class:`fitjax.algorithms.config.RunConfig` describes."""
+    return PetsSupervisor(env, config.ensemble, config.planner, config.random_rollouts)

@@ -1,0 +1,190 @@
+"""The training driver (fitjax.runs.train): seeds as one vmapped program, run folders that
+resume and extend exactly, and runs that survive their users. On the 2-D point mass
+(tests/toy_env.py), which compiles in seconds."""
+
+import dataclasses
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+
+from fitjax import envs, runs
+from fitjax.algorithms.config import make_config
+from fitjax.runs import checkpoint
+from toy_env import PointMass
+
+TASK = "toy_env:PointMass"
+
+
+def _config(**kw):
+    kw.setdefault("iterations", 3)
+    kw.setdefault("eval_supervisor_every", 2)
+    return make_config(env=TASK, preset="smoke", env_overrides=(("horizon", 8),), **kw)
+
+
+def _train(cfg, out, **kw):
+    kw.setdefault("progress", False)
+    kw.setdefault("plot", False)
+    return runs.train(cfg, str(out), **kw)
+
+
+def _computed(row):
+    return {k: v for k, v in row.items() if k not in runs.MACHINE_KEYS}
+
+
+def _assert_rows_close(a, b, rtol):
+    """Integer and boolean metrics equal, float ones within ``rtol``: vmapped seeds reduce over
+    batched arrays, so their float32 sums may round in another order than a lone seed's."""
+    assert [r["iteration"] for r in a] == [r["iteration"] for r in b]
+    for ra, rb in zip(a, b):
+        ra, rb = _computed(ra), _computed(rb)
+        assert ra.keys() == rb.keys()
+        for k in ra:
+            x, y = np.asarray(ra[k], dtype=object), np.asarray(rb[k], dtype=object)
+            if ra[k] is None or isinstance(ra[k], (bool, int)) and not isinstance(ra[k], float):
+                assert ra[k] == rb[k], (ra["iteration"], k)
+            else:
+                np.testing.assert_allclose(
+                    x.astype(float), y.astype(float), rtol=rtol, atol=1e-6, err_msg=f"{ra['iteration']} {k}"
+                )
+
+
+@pytest.mark.parametrize("algo, learner", [("fit", "linear"), ("fit", "mlp"), ("pets", "linear")])
+def test_vmapped_seeds_match_lone_seeds(tmp_path, algo, learner):
+    """``seeds=[0, 1, 2]`` trains one vmapped program into one ordinary folder per seed, whose
+    metrics are a lone run's of that seed (up to float32 rounding order)."""
+    cfg = _config(algo=algo, learner=learner)
+    calls = []
+    summaries = _train(
+        cfg, tmp_path / "many", seeds=[0, 1, 2], callbacks=[lambda i, rows: calls.append((i, len(rows)))]
+    )
+    assert calls == [(1, 3), (2, 3), (3, 3)] and [s["seed"] for s in summaries] == [0, 1, 2]
+    _train(cfg, tmp_path / "one", seeds=[1])
+    many = runs.read_metrics(tmp_path / "many" / "seed-1")
+    assert all(r["vmapped_seeds"] == 3 for r in many)
+    _assert_rows_close(runs.read_metrics(tmp_path / "one"), many, rtol=1e-4)
+    assert runs.read_run_config(str(tmp_path / "many" / "seed-2"))["seed"] == 2
+    # different seeds, different runs
+    assert many[-1]["collection_return"] != runs.read_metrics(tmp_path / "many" / "seed-0")[-1]["collection_return"]
+
+
+def test_vmapped_seeds_resume_and_extend_together_or_alone(tmp_path):
+    cfg = _config(iterations=2)
+    out = str(tmp_path / "s{seed}")
+    _train(cfg, out, seeds=[0, 1], checkpoint_every=1, stop_after=1)
+    _train(cfg, out, seeds=[0, 1], resume=True)
+    _train(dataclasses.replace(cfg, iterations=3), str(tmp_path / "s1"), seeds=[1], resume=True)  # one alone
+    assert [r["iteration"] for r in runs.read_metrics(tmp_path / "s1")] == [1, 2, 3]
+    assert [r["iteration"] for r in runs.read_metrics(tmp_path / "s0")] == [1, 2]
+    with pytest.raises(runs.TrainError, match="different iterations"):
+        _train(dataclasses.replace(cfg, iterations=4), out, seeds=[0, 1], resume=True)
+
+
+def test_stopped_resumed_and_extended_runs_equal_one_long_run(tmp_path):
+    long_cfg = _config(iterations=4)
+    _train(long_cfg, tmp_path / "long")
+    _train(_config(iterations=2), tmp_path / "short", checkpoint_every=1, stop_after=1)
+    _train(_config(iterations=2), tmp_path / "short", resume=True)
+    _train(long_cfg, tmp_path / "short", resume=True)
+    with open(tmp_path / "short" / "config.json") as f:
+        assert json.load(f)["extended_from"] == [2]
+    long, short = runs.read_metrics(tmp_path / "long"), runs.read_metrics(tmp_path / "short")
+    # the same iterations; the evaluation after iteration 2 differs only in being due (the last)
+    short[1] = {k: v for k, v in short[1].items() if not k.startswith("supervisor_")}
+    long[1] = {k: v for k, v in long[1].items() if not k.startswith("supervisor_")} | {
+        k: v for k, v in long[1].items() if k.startswith("supervisor_")
+    }
+    _assert_rows_close([long[0], long[2], long[3]], [short[0], short[2], short[3]], rtol=1e-5)
+    with pytest.raises(runs.TrainError, match="cannot shrink"):
+        _train(_config(iterations=3), tmp_path / "short", resume=True)
+
+
+def test_a_second_writer_is_refused(tmp_path):
+    out = str(tmp_path / "run")
+    os.makedirs(out)
+    with runs.lock_run(out):
+        with pytest.raises(runs.RunFolderError, match="being written by another process"):
+            _train(_config(), out)
+    assert not os.path.exists(os.path.join(out, "metrics.jsonl"))
+
+
+def test_a_metrics_row_cut_off_by_a_crash_is_dropped_on_resume(tmp_path):
+    out = tmp_path / "run"
+    _train(_config(), out, checkpoint_every=1, stop_after=2)
+    with open(out / "metrics.jsonl", "a") as f:
+        f.write('{"iteration": 3, "collection_ret')  # a crash mid-write
+    _train(_config(), out, resume=True)
+    assert [r["iteration"] for r in runs.read_metrics(out)] == [1, 2, 3]
+
+
+def test_resume_refuses_another_configuration_and_missing_own_parts(tmp_path):
+    out = tmp_path / "run"
+    _train(_config(), out, checkpoint_every=1, stop_after=1)
+    other = _config(learner="mlp")
+    with pytest.raises(runs.TrainError, match=r'learner.kind="linear" \(saved\) vs "mlp"'):
+        _train(other, out, resume=True)
+    env = PointMass(horizon=8)
+    from fitjax.algorithms.fit import default_learner
+
+    own = default_learner(_config(), env)
+    _train(_config(), tmp_path / "own", env=env, learner=own)
+    with open(tmp_path / "own" / "config.json") as f:
+        record = json.load(f)
+    assert set(record["own_parts"]) == {"env", "learner"} and record["config"]["env"] == "PointMass"
+    with pytest.raises(runs.TrainError, match="its own env, learner"):
+        _train(dataclasses.replace(_config(iterations=4), env="PointMass"), tmp_path / "own", resume=True)
+
+
+def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch):
+    from fitjax.algorithms import build
+
+    real = build.make_init_step
+
+    def poisoned(*args, **kw):
+        algorithm = real(*args, **kw)
+
+        def step(state):
+            state, metrics = algorithm.step(state)
+            return state, {**metrics, "nonfinite": metrics["iteration"] >= 2}
+
+        return dataclasses.replace(algorithm, step=step)
+
+    monkeypatch.setattr(build, "make_init_step", poisoned)
+    out = tmp_path / "nan"
+    with pytest.raises(runs.TrainError, match="NaN/inf in training at iteration 2"):
+        _train(_config(), out, checkpoint_every=1)
+    assert checkpoint.latest_step(str(out / "checkpoints")) == 1
+    assert len(runs.read_metrics(out)) == 2  # the bad iteration's metrics are kept
+
+
+def test_evaluations_run_on_their_schedule_only(tmp_path):
+    _train(_config(iterations=3, eval_every=2, eval_supervisor_every=3), tmp_path / "run")
+    rows = runs.read_metrics(tmp_path / "run")
+    assert [r.get("learner_return") is not None for r in rows] == [False, True, True]
+    assert [r.get("supervisor_return") is not None for r in rows] == [False, False, True]
+    assert all(math.isfinite(r["collection_return"]) for r in rows)
+    with open(tmp_path / "run" / "compile.json") as f:
+        assert set(json.load(f)) == {"init", "step", "learner evaluation", "supervisor evaluation"}
+
+
+def test_registered_tasks_and_bad_tasks():
+    envs.register("test_point_mass", lambda horizon=8: PointMass(horizon=horizon), overwrite=True)
+    assert envs.make("test_point_mass", horizon=5).horizon == 5
+    with pytest.raises(ValueError, match="already registered"):
+        envs.register("test_point_mass", PointMass)
+    with pytest.raises(ValueError, match="rejected the options"):
+        envs.make("test_point_mass", height=3)
+    from fitjax.protocols import ProtocolError
+
+    class NoStep:
+        observation_size, action_size, horizon = 2, 2, 5
+        action_low = action_high = np.zeros(2, np.float32)
+
+        def reset(self, key):
+            return None
+
+    envs.register("test_broken", NoStep, overwrite=True)
+    with pytest.raises(ProtocolError, match="it has no step"):
+        envs.make("test_broken")

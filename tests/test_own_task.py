@@ -1,0 +1,88 @@
+"""A task and a learner defined outside the package (examples/point_mass/): built by name,
+trained from the CLI and from Python, resumed, and refused with clear messages where a part is
+missing."""
+
+import json
+import os
+import sys
+
+import jax
+import numpy as np
+import pytest
+
+from fitjax import cli, envs, runs
+from fitjax.algorithms.config import make_config
+from fitjax.algorithms.fit import make_fit
+from fitjax.protocols import ProtocolError, check_learner
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TASK = "examples.point_mass.point_mass:PointMass"
+
+
+@pytest.fixture(autouse=True)
+def repository_on_path(monkeypatch):
+    monkeypatch.syspath_prepend(ROOT)  # what `python train.py` from the repository root gives
+
+
+def test_the_example_task_builds_by_name_and_resets_to_random_goals():
+    env = envs.make(TASK, horizon=10)
+    assert (env.observation_size, env.action_size, env.horizon) == (6, 2, 10)
+    states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), 4))
+    goals = np.asarray(states.obs[:, 4:6])
+    assert np.all(np.abs(goals) <= env.config.goal_range) and len(np.unique(goals[:, 0])) == 4
+    nxt = jax.jit(env.step)(jax.tree.map(lambda x: x[0], states), np.ones(2, np.float32))
+    assert float(nxt.obs[2]) > 0  # pushed along +x
+    np.testing.assert_allclose(nxt.reward, -env.cost(states.obs[0], np.ones(2), nxt.obs), rtol=1e-6)  # reward = -cost
+    np.testing.assert_allclose(nxt.obs[4:6], states.obs[0, 4:6])  # the goal stays
+
+
+def test_cli_trains_resumes_and_extends_the_example_task(tmp_path, capsys):
+    out = str(tmp_path / "run")
+    args = ["--env", TASK, "--preset", "smoke", "--env-option", "horizon=10", "--quiet", "--no-plot", "--out", out]
+    assert cli.main(args + ["--iterations", "2", "--checkpoint-every", "1"]) == 0
+    assert cli.main(["--out", out, "--resume", "--iterations", "3", "--quiet", "--no-plot"]) == 0
+    rows = runs.read_metrics(out)
+    assert [r["iteration"] for r in rows] == [1, 2, 3] and rows[-1]["learner_final_distance"] is not None
+    assert runs.read_run_config(out)["config"]["env"] == TASK
+
+
+def test_python_api_with_an_own_learner(tmp_path):
+    sys.path.insert(0, os.path.join(ROOT, "examples", "point_mass"))
+    from quadratic_learner import QuadraticLearner
+
+    env = envs.make(TASK, horizon=10)
+    learner = check_learner(QuadraticLearner(env.observation_size, env.action_low, env.action_high))
+    cfg = make_config(env=TASK, preset="smoke", iterations=2, eval_supervisor_every=0)
+    algorithm = make_fit(cfg, env, learner=learner)
+    state, metrics = jax.jit(algorithm.step)(jax.jit(algorithm.init)(jax.random.PRNGKey(0)))
+    assert np.isfinite(float(metrics["learner/train_loss"])) and state.learner.params["W"].shape == (2, 27)
+    out = str(tmp_path / "s{seed}")
+    runs.train(cfg, out, seeds=[0, 1], learner=learner, progress=False, plot=False)
+    with open(tmp_path / "s1" / "config.json") as f:
+        assert json.load(f)["own_parts"] == {"learner": "quadratic_learner.QuadraticLearner"}
+    assert cli.main(["--out", str(tmp_path / "s1"), "--resume", "--iterations", "3", "--quiet"]) == 2  # needs it
+
+
+def test_a_task_without_cost_is_refused_before_compiling():
+    from fitjax.envs import MjxEnv
+
+    class NoCost(MjxEnv):
+        name = "no_cost"
+        xml_file = os.path.join(ROOT, "examples", "point_mass", "point_mass.xml")
+
+        def initial_qpos_qvel(self, key):
+            return np.zeros(2, np.float32), np.zeros(2, np.float32)
+
+        def observe(self, data):
+            return data.qpos
+
+    env = NoCost()
+    cfg = make_config(env="cartpole", preset="smoke", iterations=1)
+    with pytest.raises(ProtocolError, match="task 'no_cost' has no cost"):
+        make_fit(cfg, env)
+
+    class NoXml(NoCost):
+        xml_file = "missing.xml"
+
+    with pytest.raises(FileNotFoundError, match="no MJCF model at"):
+        NoXml()

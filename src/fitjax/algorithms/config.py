@@ -17,9 +17,12 @@ from fitjax.supervisor.presets import get_preset
 
 ALGOS = ("fit", "pets")
 # Bump when a change alters what a run with the same configuration computes (not its speed):
-# results of different versions are never mixed in one table (fitjax.study). 2: the planner's
-# cost reads episode-constant dims from the root, the evaluation protocol, per-state label keys.
-ALGORITHM_VERSION = 2
+# results of different versions are never mixed in one table (fitjax.study), and a run is never
+# resumed by code of another version. 2: the planner's cost reads episode-constant dims from the
+# root, the evaluation protocol, per-state label keys. 3: evaluation outside the step (a
+# controller's evaluation noise from the run's evaluation key and the iteration), the
+# supervisor's state a field of its own.
+ALGORITHM_VERSION = 3
 
 
 @dataclasses.dataclass(frozen=True)

@@ -46,7 +46,7 @@ class Pusher(MjxEnv):
         self._tips_id = self.body_id("tips_arm")
         self._object_id = self.body_id("object")
         self._goal_id = self.body_id("goal")
-        self.goal = jnp.asarray(GOAL_POSITION, jnp.float32)
+        self.goal_position = jnp.asarray(GOAL_POSITION, jnp.float32)
 
     # ------------------------------------------------------------------ public helpers
     def tip_position(self, obs: jax.Array) -> jax.Array:
@@ -61,14 +61,14 @@ class Pusher(MjxEnv):
 
     def goal_distance(self, obs: jax.Array) -> jax.Array:
         """||object - goal|| in the table plane (x, y)."""
-        return jnp.linalg.norm((self.object_position(obs) - self.goal)[..., :2], axis=-1)
+        return jnp.linalg.norm((self.object_position(obs) - self.goal_position)[..., :2], axis=-1)
 
     def cost(self, obs: jax.Array, action: jax.Array, next_obs: jax.Array) -> jax.Array:
         """The reward's weights on the *predicted next* state (the original planner's cost)."""
         self._check_transition(obs, action, next_obs)
         obj = self.object_position(next_obs)
         return (
-            1.25 * jnp.sum(jnp.abs(obj - self.goal))
+            1.25 * jnp.sum(jnp.abs(obj - self.goal_position))
             + 0.5 * jnp.sum(jnp.abs(obj - self.tip_position(next_obs)))
             + 0.1 * jnp.sum(jnp.square(action))
         )

@@ -436,7 +436,7 @@ def test_goal_distance(envs_by_name):
         cartpole.goal_distance(jnp.asarray([[0.0, np.pi, 0, 0], [0, 0, 0, 0.0]])), [0.0, 1.2], atol=1e-6
     )  # upright; hanging: 2 x pole length
     pusher = envs_by_name["pusher"]
-    obs = jnp.zeros((pusher.observation_size,)).at[17:20].set(pusher.goal + jnp.asarray([0.3, 0.4, 0.2]))
+    obs = jnp.zeros((pusher.observation_size,)).at[17:20].set(pusher.goal_position + jnp.asarray([0.3, 0.4, 0.2]))
     np.testing.assert_allclose(pusher.goal_distance(obs), 0.5, atol=1e-6)  # in the table plane
 
 

@@ -41,6 +41,7 @@ def _states(cartpole, count):
     return jnp.stack([cartpole.reset(jax.random.PRNGKey(k)).obs for k in range(count)])
 
 
+@pytest.mark.slow  # ~2 min compiling a 25-step solve; the supervisor tests below check iLQR's labels fast
 def test_lowers_cost_by_a_large_margin(cartpole, swing_ilqr):
     obs = cartpole.reset(jax.random.PRNGKey(0)).obs
     actions, info = swing_ilqr.solve(obs, zero_actions(cartpole, SWING))

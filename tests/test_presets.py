@@ -41,8 +41,25 @@ def test_cpu_preset_starts_from_ten_random_episodes():
 def test_unknown_names_are_clear():
     with pytest.raises(ValueError, match="unknown preset 'huge'"):
         get_preset("huge", "reacher")
-    with pytest.raises(ValueError, match="no presets for environment 'hopper'"):
-        get_preset("cpu", "hopper")
+    with pytest.raises(ValueError, match="unknown environment 'hopper'"):
+        make_config(env="hopper")
+
+
+def test_presets_apply_to_any_task():
+    """A task PETS never ran gets the generic settings (Pusher's network, PETS's population);
+    the PETS tasks keep their own."""
+    from fitjax.supervisor.presets import GENERIC_TASK, PETS_TASKS
+
+    for name in PRESETS:
+        generic = get_preset(name, "my_own_task")
+        assert generic == get_preset(name, "pusher")
+    assert GENERIC_TASK is PETS_TASKS["pusher"]
+    assert get_preset("pets", "reacher").ensemble.hidden_sizes == (200,) * 4
+    # the cpu preset's ridge strength on Reacher, the paper's 1 everywhere else
+    assert get_preset("cpu", "reacher").ridge_alpha == 100.0
+    assert {get_preset(p, t).ridge_alpha for p in ("pets", "paper", "smoke") for t in ("reacher", "pusher")} == {1.0}
+    assert make_config(env="reacher").learner.ridge_alpha == 100.0
+    assert make_config(env="reacher", preset="pets").learner.ridge_alpha == 1.0
 
 
 @pytest.mark.parametrize("env", ["reacher", "pusher", "cartpole"])

@@ -151,9 +151,14 @@ def default_out(cfg: RunConfig, seed: int | str) -> str:
 
 
 def _seeds(args) -> list[int]:
+    """The seeds asked for; on ``--resume`` without any, the saved run's own."""
     if args.seed is not None and args.seeds is not None:
         raise ValueError("pass --seed or --seeds, not both")
-    return args.seeds or [0 if args.seed is None else args.seed]
+    if args.seeds or args.seed is not None:
+        return args.seeds or [args.seed]
+    if args.resume and args.out and "{seed}" not in args.out:
+        return [int(folder.read_run_config(args.out)["seed"])]
+    return [0]
 
 
 def _resume_base(args) -> RunConfig:
@@ -206,7 +211,13 @@ def run(args) -> int:
     out = args.out or default_out(cfg, seeds[0] if len(seeds) == 1 else "{seed}")
     from fitjax.supervisor.presets import get_preset
 
-    preset = dataclasses.replace(get_preset(cfg.preset, cfg.env), ensemble=cfg.ensemble, planner=cfg.planner)
+    preset = dataclasses.replace(
+        get_preset(cfg.preset, cfg.env),
+        ensemble=cfg.ensemble,
+        planner=cfg.planner,
+        random_rollouts=cfg.random_rollouts,
+        ridge_alpha=cfg.learner.ridge_alpha if cfg.algo == "fit" and cfg.learner.kind == "linear" else 1.0,
+    )
     seeds_text = f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {' '.join(map(str, seeds))} (one vmapped program)"
     print(f"{cfg.algo.upper()} on {cfg.env}, {cfg.iterations} iterations, {seeds_text} -> {out}")
     every = cfg.supervisor_rollouts_every

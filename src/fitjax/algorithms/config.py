@@ -111,7 +111,7 @@ def make_config(
     """A RunConfig from a named preset; ``overrides`` replace RunConfig fields."""
     envs.factory(env)  # clear error for an unknown env
     p = get_preset(preset, env)
-    learner_cfg = overrides.pop("learner_config", None) or LearnerConfig(kind=learner)
+    learner_cfg = overrides.pop("learner_config", None) or LearnerConfig(kind=learner, ridge_alpha=p.ridge_alpha)
     fields = {f.name for f in dataclasses.fields(RunConfig)}
     unknown = sorted(set(overrides) - fields)
     if unknown:

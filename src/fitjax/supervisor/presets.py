@@ -39,11 +39,19 @@ class TaskSettings:
     population: int
     elites: int
     three_layer_decays: tuple[float, ...]  # decays of the paper preset's 3 x 500 network
+    # the cpu preset's ridge strength for the linear learner (the paper's: 1; see _cpu)
+    cpu_ridge_alpha: float = 1.0
 
 
 PETS_TASKS: dict[str, TaskSettings] = {
     "reacher": TaskSettings(
-        (200,) * 4, (2.5e-4, 5e-4, 5e-4, 5e-4, 7.5e-4), 7.5e-4, 400, 40, (2.5e-4, 5e-4, 5e-4, 7.5e-4)
+        (200,) * 4,
+        (2.5e-4, 5e-4, 5e-4, 5e-4, 7.5e-4),
+        7.5e-4,
+        400,
+        40,
+        (2.5e-4, 5e-4, 5e-4, 7.5e-4),
+        cpu_ridge_alpha=100.0,
     ),
     "pusher": TaskSettings((200,) * 3, (2.5e-4, 5e-4, 5e-4, 7.5e-4), 1e-3, 500, 50, (2.5e-4, 5e-4, 5e-4, 7.5e-4)),
     "cartpole": TaskSettings((500,) * 3, (1e-4, 2.5e-4, 2.5e-4, 5e-4), 1e-3, 400, 40, (1e-4, 2.5e-4, 2.5e-4, 5e-4)),
@@ -58,7 +66,7 @@ def task_settings(env_name: str) -> TaskSettings:
     return PETS_TASKS.get(env_name, GENERIC_TASK)
 
 
-def _pets(task: TaskSettings) -> tuple[EnsembleConfig, PlannerConfig, int]:
+def _pets(task: TaskSettings) -> tuple[EnsembleConfig, PlannerConfig, int, float]:
     cem = CEMConfig(population=task.population, elites=task.elites, iterations=5, alpha=0.1, epsilon=1e-3)
     ensemble = EnsembleConfig(
         num_members=5,
@@ -68,20 +76,22 @@ def _pets(task: TaskSettings) -> tuple[EnsembleConfig, PlannerConfig, int]:
         epochs=5,
         batch_size=32,
     )
-    return ensemble, PlannerConfig(horizon=25, num_particles=20, cem=cem, relabel_chunk=1), 1
+    return ensemble, PlannerConfig(horizon=25, num_particles=20, cem=cem, relabel_chunk=1), 1, 1.0
 
 
-def _paper(task: TaskSettings) -> tuple[EnsembleConfig, PlannerConfig, int]:
-    ensemble, planner, random_rollouts = _pets(task)
+def _paper(task: TaskSettings) -> tuple[EnsembleConfig, PlannerConfig, int, float]:
+    ensemble, planner, random_rollouts, ridge_alpha = _pets(task)
     ensemble = dataclasses.replace(ensemble, hidden_sizes=(500,) * 3, weight_decays=task.three_layer_decays)
-    return ensemble, planner, random_rollouts
+    return ensemble, planner, random_rollouts, ridge_alpha
 
 
-def _cpu(task: TaskSettings) -> tuple[EnsembleConfig, PlannerConfig, int]:
+def _cpu(task: TaskSettings) -> tuple[EnsembleConfig, PlannerConfig, int, float]:
     # Each setting's measurement is in docs/presets.md: a 2 x 200 network, 5 particles (one per
     # member), 3 CEM iterations, common TS-inf noise, >= 2000 model-training steps per fit, 10
     # random start episodes, MPC warm-started with 1/16 of PETS's variance, and labels from
-    # MPC's own shifted plan along the learner's trajectory with one CEM iteration of 200.
+    # MPC's own shifted plan along the learner's trajectory with one CEM iteration of 200. On
+    # Reacher the linear learner's ridge strength is 100: with the paper's 1, the fit on the first
+    # two episodes (two goals) extrapolated to other goals and scored -1748..-3625 at every seed.
     decays = task.three_layer_decays[:1] + task.three_layer_decays[2:]
     ensemble = EnsembleConfig(
         num_members=5,
@@ -103,10 +113,10 @@ def _cpu(task: TaskSettings) -> tuple[EnsembleConfig, PlannerConfig, int]:
         label_start="sequential",
         label_cem=dataclasses.replace(cem, iterations=1, population=200, elites=20),
     )
-    return ensemble, planner, 10
+    return ensemble, planner, 10, task.cpu_ridge_alpha
 
 
-def _smoke(task: TaskSettings) -> tuple[EnsembleConfig, PlannerConfig, int]:
+def _smoke(task: TaskSettings) -> tuple[EnsembleConfig, PlannerConfig, int, float]:
     del task
     ensemble = EnsembleConfig(
         num_members=2,
@@ -117,7 +127,7 @@ def _smoke(task: TaskSettings) -> tuple[EnsembleConfig, PlannerConfig, int]:
         batch_size=32,
     )
     cem = CEMConfig(population=32, elites=4, iterations=2, alpha=0.1, epsilon=1e-3)
-    return ensemble, PlannerConfig(horizon=5, num_particles=2, cem=cem), 1
+    return ensemble, PlannerConfig(horizon=5, num_particles=2, cem=cem), 1, 1.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -128,6 +138,7 @@ class Preset:
     ensemble: EnsembleConfig
     planner: PlannerConfig
     random_rollouts: int = 1  # uniform-random rollouts before the first model fit (PETS: 1)
+    ridge_alpha: float = 1.0  # the linear learner's ridge strength (the paper's: 1)
 
     def describe(self) -> str:
         e, p = self.ensemble, self.planner
@@ -152,6 +163,7 @@ class Preset:
                 else ""
             )
             + f"; {self.random_rollouts} random start rollout(s)"
+            + (f"; linear learner ridge alpha {self.ridge_alpha:g}" if self.ridge_alpha != 1.0 else "")
         )
 
 
@@ -163,5 +175,5 @@ def get_preset(name: str, env_name: str) -> Preset:
     ones for any other); a clear error for an unknown preset."""
     if name not in _BUILDERS:
         raise ValueError(f"unknown preset {name!r}; known presets: {', '.join(PRESETS)}")
-    ensemble, planner, random_rollouts = _BUILDERS[name](task_settings(env_name))
-    return Preset(name=name, ensemble=ensemble, planner=planner, random_rollouts=random_rollouts)
+    ensemble, planner, random_rollouts, ridge_alpha = _BUILDERS[name](task_settings(env_name))
+    return Preset(name, ensemble, planner, random_rollouts=random_rollouts, ridge_alpha=ridge_alpha)

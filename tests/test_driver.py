@@ -51,7 +51,9 @@ def _assert_rows_close(a, b, rtol):
                 )
 
 
-@pytest.mark.parametrize("algo, learner", [("fit", "linear"), ("fit", "mlp"), ("pets", "linear")])
+@pytest.mark.parametrize(
+    "algo, learner", [("fit", "linear"), pytest.param("fit", "mlp", marks=pytest.mark.slow), ("pets", "linear")]
+)
 def test_vmapped_seeds_match_lone_seeds(tmp_path, algo, learner):
     """``seeds=[0, 1, 2]`` trains one vmapped program into one ordinary folder per seed, whose
     metrics are a lone run's of that seed (up to float32 rounding order)."""

@@ -56,6 +56,7 @@ def test_lowers_cost_by_a_large_margin(cartpole, swing_ilqr):
     assert float(info.cost) == pytest.approx(float(costs[-1]))
 
 
+@pytest.mark.slow  # ~2.5 min compiling; the Cartpole study test runs this supervisor through make_fit
 def test_supervisor_satisfies_the_protocol_and_labels_clip_ilqr_plus_bias(cartpole, swing_sup, swing_ilqr):
     sup = check_supervisor(swing_sup)
     assert isinstance(sup, Supervisor)

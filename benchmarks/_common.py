@@ -36,6 +36,15 @@ JSON_MARK = "@@BENCH_JSON@@ "  # prefix of the result line a child prints on std
 # ----------------------------------------------------------------------------- timing
 
 
+def parse_quick(parser, quick: dict, argv=None):
+    """``parser``'s arguments with ``--quick``'s settings applied (a ``--child`` run's as given)."""
+    args = parser.parse_args(argv)
+    if not args.child and args.quick:
+        for name, value in quick.items():
+            setattr(args, name, value)
+    return args
+
+
 def timed_compile(fn, *args, **kwargs):
     """``(fn.lower(*args).compile(), seconds)`` for a jitted ``fn``."""
     t0 = time.perf_counter()

@@ -381,12 +381,9 @@ QUICK = {
 
 def parse_args(argv=None) -> argparse.Namespace:
     """The arguments, ``--quick``'s settings applied, the names checked and the comma lists split."""
-    args = build_parser().parse_args(argv)
+    args = C.parse_quick(build_parser(), QUICK, argv)
     if args.child:
         return args
-    if args.quick:
-        for name, value in QUICK.items():
-            setattr(args, name, value)
     envs.env_class(args.task)
     for name in ("presets", "precisions", "flags_presets", "noise_presets"):
         setattr(args, name, [x for x in getattr(args, name).split(",") if x])

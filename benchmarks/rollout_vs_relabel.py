@@ -412,12 +412,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def parse_args(argv=None) -> argparse.Namespace:
     """The arguments, ``--quick``'s settings applied, the names checked and the comma lists split."""
-    args = build_parser().parse_args(argv)
+    args = C.parse_quick(build_parser(), QUICK, argv)
     if args.child:
         return args
-    if args.quick:
-        for name, value in QUICK.items():
-            setattr(args, name, value)
     args.cache = args.quick if args.cache is None else args.cache
     for name in ("tasks", "presets", "precisions", "variants"):
         setattr(args, name, getattr(args, name).split(","))

@@ -190,3 +190,9 @@ def test_registered_tasks_and_bad_tasks():
     envs.register("test_broken", NoStep, overwrite=True)
     with pytest.raises(ProtocolError, match="it has no step"):
         envs.make("test_broken")
+    from fitjax.protocols import check_learner, check_supervisor
+
+    with pytest.raises(ProtocolError, match="not a fitjax Learner: it has no init, fit, act, apply"):
+        check_learner(object())
+    with pytest.raises(ProtocolError, match="not a fitjax Supervisor: it has no init, label"):
+        check_supervisor(NoStep())

@@ -156,26 +156,24 @@ def has_goal_distance(env: Any) -> bool:
     return hasattr(env, "goal_distance") and overrides(env, "goal_distance")
 
 
-def check_learner(learner: Any) -> Any:
-    """``learner`` if it has every :class:`Learner` function, else a one-line :class:`ProtocolError`."""
-    missing = _missing(learner, LEARNER_ATTRIBUTES)
+def _check_parts(obj: Any, names: tuple[str, ...], protocol: str) -> Any:
+    missing = _missing(obj, names)
     if missing:
         raise ProtocolError(
-            f"{type(learner).__name__} is not a fitjax Learner: it has no {', '.join(missing)} "
-            "(see fitjax.protocols.Learner)"
+            f"{type(obj).__name__} is not a fitjax {protocol}: it has no {', '.join(missing)} "
+            f"(see fitjax.protocols.{protocol})"
         )
-    return learner
+    return obj
+
+
+def check_learner(learner: Any) -> Any:
+    """``learner`` if it has every :class:`Learner` function, else a one-line :class:`ProtocolError`."""
+    return _check_parts(learner, LEARNER_ATTRIBUTES, "Learner")
 
 
 def check_supervisor(supervisor: Any) -> Any:
     """``supervisor`` if it has every :class:`Supervisor` function, else a one-line :class:`ProtocolError`."""
-    missing = _missing(supervisor, SUPERVISOR_ATTRIBUTES)
-    if missing:
-        raise ProtocolError(
-            f"{type(supervisor).__name__} is not a fitjax Supervisor: it has no {', '.join(missing)} "
-            "(see fitjax.protocols.Supervisor)"
-        )
-    return supervisor
+    return _check_parts(supervisor, SUPERVISOR_ATTRIBUTES, "Supervisor")
 
 
 def not_implemented(method):

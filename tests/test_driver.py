@@ -168,7 +168,7 @@ def test_evaluations_run_on_their_schedule_only(tmp_path):
     assert [r.get("supervisor_return") is not None for r in rows] == [False, False, True]
     assert all(math.isfinite(r["collection_return"]) for r in rows)
     with open(tmp_path / "run" / "compile.json") as f:
-        assert set(json.load(f)) == {"init", "step", "learner evaluation", "supervisor evaluation"}
+        assert set(json.load(f)) == {"init", "step", "learner evaluation", "supervisor evaluation", "ready"}
 
 
 def test_registered_tasks_and_bad_tasks():

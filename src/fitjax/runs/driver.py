@@ -13,6 +13,7 @@ a metrics row cut off by a crash is dropped on resume, as a corrupt checkpoint i
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import dataclasses
 import json
@@ -23,6 +24,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from tqdm import tqdm
 
@@ -152,26 +154,64 @@ class _Program:
 
     def __init__(self, algorithm, num_seeds: int):
         self.batched = num_seeds > 1
+        self.num_seeds = num_seeds
         wrap = (lambda f: jax.jit(jax.vmap(f))) if self.batched else jax.jit
-        self.init = wrap(algorithm.init)
+        self._init = wrap(algorithm.init)
+        self._like = jax.eval_shape(algorithm.init, jax.random.PRNGKey(0))
         self._step = wrap(algorithm.step)
         self._evaluations = [(e, wrap(e.evaluate)) for e in algorithm.evaluations]
-        self.step = None
+        self.init = self.step = None
         self.evaluations: list = []
 
-    def compile(self, state, start: int, stop: int, last: int) -> dict[str, float]:
-        """Compile the step and each evaluation due in iterations ``start+1 .. stop``; the
-        seconds each took (what a cold start costs)."""
-        seconds = {}
-        t0 = time.perf_counter()
-        self.step = self._step.lower(state).compile()
-        seconds["step"] = time.perf_counter() - t0
-        for evaluation, fn in self._evaluations:
-            if any(evaluation.is_due(i, last) for i in range(start + 1, stop + 1)):
-                t0 = time.perf_counter()
-                self.evaluations.append((evaluation, fn.lower(state).compile()))
-                seconds[f"{evaluation.who} evaluation"] = time.perf_counter() - t0
-        return seconds
+    def compile(self, start: int, stop: int, last: int) -> None:
+        """Start compiling ``init``, the step and each evaluation due in iterations
+        ``start+1 .. stop`` from abstract shapes, side by side in background threads (XLA
+        compiles outside the GIL): training starts once ``init`` and the step are ready, and an
+        evaluation due later compiles while the first iterations run."""
+        batch = lambda x: jax.ShapeDtypeStruct((self.num_seeds, *x.shape), x.dtype)
+        like = jax.tree.map(batch, self._like) if self.batched else self._like
+        key = jax.ShapeDtypeStruct((self.num_seeds, 2) if self.batched else (2,), jnp.uint32)
+        due = [(e, fn) for e, fn in self._evaluations if any(e.is_due(i, last) for i in range(start + 1, stop + 1))]
+        jobs = [("init", self._init, key), ("step", self._step, like)]
+        jobs += [(f"{e.who} evaluation", fn, like) for e, fn in due]
+        self._seconds: dict[str, float] = {}
+        self._order = [name for name, _, _ in jobs]
+        t_start = time.perf_counter()
+
+        def build(name, fn, args):
+            t0 = time.perf_counter()
+            compiled = fn.lower(args).compile()
+            self._seconds[name] = time.perf_counter() - t0
+            self._ready[name] = time.perf_counter() - t_start
+            return compiled
+
+        self._ready: dict[str, float] = {}
+        self._t_start = t_start
+        self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=max(1, min(len(jobs), os.cpu_count() or 1)))
+        futures = {name: self._pool.submit(build, name, fn, args) for name, fn, args in jobs}
+        self.init = lambda keys: futures["init"].result()(keys)
+        self.step = lambda state: futures["step"].result()(state)
+        self.evaluations = [(e, lambda state, f=futures[f"{e.who} evaluation"]: f.result()(state)) for e, _ in due]
+        self._futures = futures
+
+    def mark_started(self) -> None:
+        """Note that the initial state is ready (training starts once the step is, too)."""
+        self._state_ready = time.perf_counter() - self._t_start
+
+    def compile_seconds(self) -> dict[str, float]:
+        """Once every program has compiled: each one's compile seconds (they overlap), and
+        ``ready``: seconds from the start of compiling to the first iteration (the initial
+        state computed and the step compiled)."""
+        for f in self._futures.values():
+            f.result()
+        out = {name: round(self._seconds[name], 2) for name in self._order}
+        out["ready"] = round(max(self._ready["step"], getattr(self, "_state_ready", 0.0)), 2)
+        return out
+
+    def close(self) -> None:
+        """Stop compiling what has not started (after an error, say)."""
+        if getattr(self, "_pool", None) is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
 
     def rows(self, tree: Any, n: int) -> list[dict[str, Any]]:
         """Per-seed JSON-friendly metrics of a (batched) metrics dict."""
@@ -181,13 +221,20 @@ class _Program:
         return [folder.to_python(_index(tree, i)) for i in range(n)]
 
 
+def _planned_start(runs: list[SeedFolder], resume: bool) -> int:
+    """The iteration a run continues from if its newest checkpoints restore (0 when new)."""
+    if not resume:
+        return 0
+    return min(checkpoint.latest_step(r.checkpoint_dir) or 0 for r in runs)
+
+
 def _start_states(runs: list[SeedFolder], program: _Program, config, env, algorithm, resume: bool, parts, say):
     """The states to continue from: fresh, or each folder's newest checkpoint that restores."""
     keys = np.stack([np.asarray(jax.random.PRNGKey(r.seed)) for r in runs])
     fresh = program.init(keys if program.batched else keys[0])
     if not resume:
         return fresh
-    like = jax.eval_shape(algorithm.init, jax.random.PRNGKey(0))
+    like = program._like
     states = []
     for i, run in enumerate(runs):
         if not checkpoint.all_steps(run.checkpoint_dir):
@@ -273,8 +320,8 @@ def train(
         else:
             for run in runs:
                 _plan_new(run, config, parts)
-        return _train_locked(config, runs, resume, env, learner, supervisor, checkpoint_every, stop_after,
-                             callbacks, logger, progress, plot, on_finish, parts, say)  # fmt: skip
+        options = _Options(checkpoint_every, stop_after, (*callbacks,), logger, progress, plot, (*on_finish,), say)
+        return _train_locked(config, runs, resume, env, learner, supervisor, parts, options)
 
 
 def _printer(echo, progress):
@@ -287,46 +334,75 @@ def _printer(echo, progress):
     return say
 
 
-def _train_locked(config, runs, resume, env, learner, supervisor, checkpoint_every, stop_after, callbacks, logger,
-                  progress, plot, on_finish, parts, say):  # fmt: skip
+@dataclasses.dataclass(frozen=True)
+class _Options:
+    """How :func:`train` reports and saves (its keyword arguments)."""
+
+    checkpoint_every: int
+    stop_after: int | None
+    callbacks: tuple
+    logger: str
+    progress: bool
+    plot: bool
+    on_finish: tuple
+    say: Callable
+
+    def stop(self, start: int, iterations: int) -> int:
+        return iterations if self.stop_after is None else min(iterations, start + self.stop_after)
+
+
+def _train_locked(config, runs, resume, env, learner, supervisor, parts, options: _Options):
+    say = options.say
     env, algorithm = make_algorithm(config, env, learner, supervisor)
     extending = [r for r in runs if r.previous_iterations and r.previous_iterations[-1] < config.iterations]
     for run in runs:  # an extension is recorded before any state changes
         if run in extending:
             _write_record(run, config, parts)
     program = _Program(algorithm, len(runs))
-    t0 = time.perf_counter()
     object_parts = {"learner": learner, "supervisor": supervisor}
-    state = jax.block_until_ready(_start_states(runs, program, config, env, algorithm, resume, object_parts, say))
-    init_s = time.perf_counter() - t0
-    start = runs[0].start
-    if resume and start:
-        say(f"resumed from checkpoint at iteration {start}")
-    stop = config.iterations if stop_after is None else min(config.iterations, start + stop_after)
-    seconds = {"init": init_s, **program.compile(state, start, stop, config.iterations)}
-    say("compiled in " + ", ".join(f"{k} {v:.1f} s" for k, v in seconds.items()))
-    for run in runs:
-        folder.write_json_atomic(os.path.join(run.out, "compile.json"), {k: round(v, 2) for k, v in seconds.items()})
+    planned = _planned_start(runs, resume)
+    program.compile(planned, options.stop(planned, config.iterations), config.iterations)
+    try:
+        state = jax.block_until_ready(_start_states(runs, program, config, env, algorithm, resume, object_parts, say))
+        program.mark_started()
+        start = runs[0].start
+        if resume and start:
+            say(f"resumed from checkpoint at iteration {start}")
+        if start != planned:  # a newest checkpoint did not restore: compile what the earlier start needs
+            program.close()
+            program.compile(start, options.stop(start, config.iterations), config.iterations)
+        return _train_started(program, state, config, runs, resume, start, options)
+    finally:
+        program.close()
+
+
+def _train_started(program, state, config, runs, resume: bool, start: int, options: _Options):
+    say, stop = options.say, options.stop(start, config.iterations)
     record = {"config": dataclasses.asdict(config)}
     logs = [
-        loggers.make_logger(logger, r.out, {**record, "seed": r.seed}, resume_step=start if resume else None)
+        loggers.make_logger(options.logger, r.out, {**record, "seed": r.seed}, resume_step=start if resume else None)
         for r in runs
     ]
     try:
-        state = _iterate(program, state, runs, config, start, stop, checkpoint_every, callbacks, logs, progress, say)
-        return [_finish(r, config, stop, plot, on_finish, logs[i], say) for i, r in enumerate(runs)]
+        state = _iterate(program, state, runs, config, start, stop, logs, options)
+        seconds = program.compile_seconds()
+        for run in runs:
+            folder.write_json_atomic(os.path.join(run.out, "compile.json"), seconds)
+        compiled = ", ".join(f"{k} {v:.1f} s" for k, v in seconds.items() if k != "ready")
+        say(f"compiled side by side: {compiled}; the first iteration started at {seconds['ready']:.1f} s")
+        return [_finish(r, config, stop, logs[i], options) for i, r in enumerate(runs)]
     finally:
         for log in logs:
             log.close()
 
 
-def _iterate(program, state, runs, config, start, stop, checkpoint_every, callbacks, logs, progress, say):
+def _iterate(program, state, runs, config, start: int, stop: int, logs, options: _Options):
     n = len(runs)
     bar = tqdm(
         range(start, stop),
         initial=start,
         total=config.iterations,
-        disable=not progress,
+        disable=not options.progress,
         dynamic_ncols=True,
         desc=f"{config.algo}/{config.env}" + (f" x{n} seeds" if n > 1 else ""),
     )
@@ -356,11 +432,11 @@ def _iterate(program, state, runs, config, start, stop, checkpoint_every, callba
             for run, row, log in zip(runs, rows, logs):
                 folder.append_metrics(run.out, [row])
                 log.log_metrics(i + 1, row)
-            for callback in callbacks:
+            for callback in options.callbacks:
                 callback(i + 1, rows)
             shown = {k.split("_")[0][:5]: f"{rows[0][k]:.1f}" for k in SHOWN if rows[0].get(k) is not None}
             bar.set_postfix({**shown, "s/it": f"{seconds:.1f}"})
-            if (i + 1) % checkpoint_every == 0 or i + 1 == stop:
+            if (i + 1) % options.checkpoint_every == 0 or i + 1 == stop:
                 for j, run in enumerate(runs):
                     checkpoint.save(run.checkpoint_dir, i + 1, _index(state, j) if program.batched else state)
     finally:
@@ -368,8 +444,9 @@ def _iterate(program, state, runs, config, start, stop, checkpoint_every, callba
     return state
 
 
-def _finish(run: SeedFolder, config: RunConfig, stop: int, plot: bool, on_finish, log, say):
+def _finish(run: SeedFolder, config: RunConfig, stop: int, log, options: _Options):
     """``summary.json``, the return summaries, the plot, and (run complete) the finishers."""
+    say = options.say
     rows = folder.read_metrics(run.out)
     summary = folder.write_summary(run.out, config, run.seed, rows)
     for key in SHOWN:
@@ -377,13 +454,13 @@ def _finish(run: SeedFolder, config: RunConfig, stop: int, plot: bool, on_finish
         if line:
             say(f"{run.out}: {line}")
     say(folder.format_final(summary))
-    if plot:
+    if options.plot:
         from fitjax.runs.plotting import plot_returns
 
         png = plot_returns([run.out], os.path.join(run.out, "returns.png"))
         say(f"plot: {png}")
         log.log_image("returns", png, stop)
     if stop == config.iterations:
-        for finisher in on_finish:
+        for finisher in options.on_finish:
             finisher(run.out, config)
     return summary

@@ -53,12 +53,12 @@ class EnvConfig:
 
     frame_skip: int = 2
     horizon: int = 150
-    # MJX solver budget. C MuJoCo needs <= 3 Newton iterations on these models; 4/4 reproduced
-    # the 20-iteration trajectories to printed precision and is 1.3-3.5x faster batched.
+    # MJX's solver budget: C MuJoCo needs <= 3 Newton iterations on these models, and 4/4 keeps
+    # the 20-iteration trajectories (docs/decisions.md, "MJX solver budget").
     solver_iterations: int = 4
     ls_iterations: int = 4
-    # RK4 models only: run the four RK4 stages as a rolled loop (mjx.step compiles four copies
-    # of ``forward``). Same physics, a fraction of the compile time; see ``rk4_step_rolled``.
+    # RK4 models only: the four RK4 stages as one rolled loop, the same physics compiled once
+    # instead of four times (docs/decisions.md, "Rolled RK4"; ``rk4_step_rolled``).
     rolled_rk4: bool = True
 
 
@@ -121,10 +121,8 @@ class MjxEnv:
     name: str = "base"
     xml_file: str = ""
     config_class: type[EnvConfig] = EnvConfig
-    # Observation dims that never change within an episode (e.g. Reacher's goal). The planner
-    # scores every predicted state with these dims taken from the state it plans from, so a
-    # learned model's drift in them cannot change the cost (the original PETS cost uses the
-    # goal given at reset, never a predicted one).
+    # Observation dims constant within an episode (Reacher's goal): the planner's cost reads them
+    # from the state it plans from, as PETS's does (docs/decisions.md, "Goal from the root state").
     episode_constant_dims: tuple[int, ...] = ()
     # An episode whose final ``goal_distance`` is below this many metres solved the task.
     success_radius: float = 0.05

@@ -8,7 +8,7 @@ import pytest
 
 from fitjax import envs
 from fitjax.algorithms.config import make_config
-from fitjax.algorithms.fit import make_fit
+from fitjax.algorithms.fit import make_fit, step_keys
 from fitjax.algorithms.pets import make_pets
 from toy_env import PointMass
 
@@ -59,6 +59,18 @@ def fit_run(short_env):
         "metrics": history,
         "traces": traces,
     }
+
+
+@pytest.mark.parametrize("partitionable", [True, False])
+def test_step_keys_keep_their_slots(partitionable):
+    # committed results depend on these streams: slots 0, 1, 4 and 5 of split(state.key, 7)
+    with jax.threefry_partitionable(partitionable):
+        key = jax.random.PRNGKey(11)
+        keys = step_keys(key)
+        expected = np.asarray(jax.random.split(key, 7)[np.array([0, 1, 4, 5])])
+        got = np.stack([np.asarray(keys[name]) for name in ("carry", "rollout", "learner", "model")])
+    assert list(keys) == ["carry", "rollout", "learner", "model"]
+    np.testing.assert_array_equal(got, expected)
 
 
 def test_step_compiles_once_and_fills_the_aggregate(short_env, fit_run):

@@ -460,7 +460,7 @@ def test_regret_of_a_run_with_any_supervisor(gain_run):
     obs = np.asarray(state.dagger.data["obs"][: 3 * per_it]).reshape(3, per_it, -1)
     norms = np.linalg.norm(obs, axis=-1).mean(1)
     for take in (None, 5):
-        r = _regret(cfg, state, supervisor=GainSupervisor(), states_per_iteration=take, noise_floor_states=4)
+        r = _regret(cfg, state, supervisor=GainSupervisor(), states_per_iteration=take)
         assert r["iterations"] == 3 and r["n"] == [1, 2, 3] and r["states_per_iteration"] == (take or per_it)
         regret_n = np.cumsum(r["loss_theta_i"]) - r["hindsight_loss"]
         np.testing.assert_allclose(r["regret"], regret_n, rtol=1e-5, atol=1e-6)
@@ -473,7 +473,6 @@ def test_regret_of_a_run_with_any_supervisor(gain_run):
             np.testing.assert_allclose(f, np.abs(0.6 - np.array([0.2, 0.4, 0.6])) * norms, rtol=1e-4, atol=1e-7)
         # with other keys only the noise differs: E||NOISE (eps - eps')|| ~ NOISE sqrt(pi)
         floor = np.asarray(r["label_noise_floor"])
-        assert r["noise_floor_states_per_iteration"] == 4
         assert np.all(floor > 0.1 * NOISE) and np.all(floor < 5 * NOISE)
         assert "applicable" in r["theorem1"] and r["theorem1"]["reason"]
     with pytest.raises(ValueError, match="at least 2"):
@@ -514,8 +513,9 @@ def test_analyse_and_evaluate_a_run_folder(tmp_path, gain_run):
     out = str(tmp_path / "run")
     parts = {"env": RUN_ENV, "supervisor": GainSupervisor()}
     runs.train(cfg, out, progress=False, plot=False, checkpoint_every=2, **parts)
-    r = run_regret.analyse_run(out, noise_floor_states=2, **parts)
+    r = run_regret.analyse_run(out, **parts)
     assert r["iterations"] == 2 and r["supervisor_convergence"][-1] < 1e-6
+    assert r["growth"] is None and "too few iterations" in run_regret.growth_line(r)  # 2 points: no quarters
     with open(os.path.join(out, "regret.json")) as f:
         assert json.load(f)["regret"] == r["regret"]
     assert os.path.exists(os.path.join(out, "regret.png"))

@@ -187,12 +187,12 @@ def regret_finisher(states_per_iteration: int | None):
     def finish(run_dir: str, config: RunConfig) -> None:
         if config.algo != "fit":
             return
-        from fitjax.analysis.run_regret import analyse_run
+        from fitjax.analysis.run_regret import analyse_run, growth_line
 
         r = analyse_run(run_dir, states_per_iteration)
         print(
-            f"regret: {r['regret'][-1]:.4g} after {r['iterations']} iterations, growth exponent "
-            f"{r['growth_exponent']:.2f}; wrote {os.path.join(run_dir, 'regret.json')}"
+            f"regret: {r['regret'][-1]:.4g} after {r['iterations']} iterations, growth: {growth_line(r)}; "
+            f"wrote {os.path.join(run_dir, 'regret.json')}"
         )
 
     return finish

@@ -1,9 +1,9 @@
 """Explicit CPU set-up for fitjax: XLA CPU flags and the persistent compilation cache.
 
-With XLA's default CPU settings, batched MJX ran 100-1000x slower on the machines this project
-targets (``benchmarks/cpu_flags.py`` measures it); disabling the fusion emitters fixes that with
-identical results. XLA reads ``XLA_FLAGS`` once, when JAX starts its backend (the first
-computation or device query), so :func:`configure_cpu` must run before that::
+With XLA's default CPU settings batched MJX runs hundreds of times slower; disabling the fusion
+emitters fixes that with identical results (docs/decisions.md, "XLA CPU flags"). XLA reads
+``XLA_FLAGS`` once, when JAX starts its backend (the first computation or device query), so
+:func:`configure_cpu` must run before that::
 
     import fitjax
     fitjax.configure_cpu()   # first, before any JAX work

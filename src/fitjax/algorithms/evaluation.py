@@ -99,11 +99,6 @@ def controller_episodes(episode: Callable, resets: jax.Array, key: jax.Array) ->
     return jax.lax.map(lambda rk: episode(rk[0], rk[1]), (resets, keys))
 
 
-def mpc_episodes(planner, model, resets: jax.Array, key: jax.Array) -> Trajectory:
-    """One MPC episode of ``planner`` on ``model`` per reset key (:func:`controller_episodes`)."""
-    return controller_episodes(lambda r, k: planner.mpc_episode(model, k, r), resets, key)
-
-
 def summary(env, traj: Trajectory, who: str, success_radius: float | None = None) -> dict:
     """The protocol's metrics (module docstring) of a batch of episodes ``traj [E, H, ...]``."""
     returns = traj.returns.astype(jnp.float32)

@@ -63,6 +63,17 @@ class FitState:
 # from the learner's rollout keys
 _SUPERVISOR_ROLLOUT_STREAM = 0x73757072  # "supr"
 
+# Fixed slots of one 7-way split: a stream keeps its values when another is added or removed.
+_STEP_SLOTS = 7
+_STEP_STREAMS = {"carry": 0, "rollout": 1, "learner": 4, "model": 5}
+
+
+def step_keys(key: jax.Array) -> dict[str, jax.Array]:
+    """One FIT step's keys by stream name: ``split(key, 7)[slot]``, exact whatever
+    ``jax_threefry_partitionable`` says (slots 2, 3 and 6 are free)."""
+    keys = jax.random.split(key, _STEP_SLOTS)
+    return {name: keys[slot] for name, slot in _STEP_STREAMS.items()}
+
 
 def _flat(x):
     return x.reshape((-1,) + x.shape[2:])
@@ -129,9 +140,8 @@ def make_fit(config: RunConfig, env, learner=None, supervisor=None) -> evaluatio
         )
 
     def step(state: FitState) -> tuple[FitState, dict]:
-        # the 2nd, 3rd and 7th slots are unused (labels take per-row keys from label_key and
-        # evaluation is outside the step); keeping them keeps each seed's streams in place
-        key, roll_key, _, _, fit_key, train_key, _ = jax.random.split(state.key, 7)
+        keys = step_keys(state.key)
+        key, roll_key, fit_key, train_key = keys["carry"], keys["rollout"], keys["learner"], keys["model"]
         i = state.iteration
         beta = config.beta * config.beta_decay ** i.astype(jnp.float32)
         sup_before = state.supervisor  # psi_i

@@ -7,8 +7,9 @@ From a run folder: restore the last checkpoint and
   (any :class:`fitjax.protocols.Supervisor`), along each stored trajectory with θ_i's actions
   and the key each state was labelled with during training (``fold_in(label_key, row)``:
   common random numbers, so f_i = E‖ψ_i(s) − ψ_N(s)‖ is exactly 0 where ψ_i = ψ_N), and once
-  more with fresh keys, kept on a few states per iteration: the label-noise floor
-  E‖ψ_N(s; k) − ψ_N(s; k')‖ that f_i cannot go below however converged the supervisor;
+  more with fresh keys on the same states: the label-noise floor E‖ψ_N(s; k) − ψ_N(s; k')‖,
+  how far two draws of the final supervisor's labels lie apart. f_i shares its keys, so it can
+  fall below the floor; an f_i well above it measures the supervisor's change, not its noise;
 * l_i(θ_i) = E_{S_i}‖π_θi(s) − ψ_N(s)‖² with the action the policy applied (clipped to the
   action bounds);
 * ``Regret_n = Σ_{i≤n} l_i(θ_i) − min_θ Σ_{i≤n} l_i(θ)`` for every n (linear learner: closed
@@ -39,7 +40,7 @@ import fitjax
 from fitjax import runs
 from fitjax.algorithms.config import config_from_dict
 from fitjax.algorithms.fit import default_learner
-from fitjax.analysis import regret
+from fitjax.analysis import regret, statistics
 from fitjax.learners import linear_apply
 from fitjax.protocols import check_learner, check_supervisor
 from fitjax.runs.checkpoint import CheckpointError
@@ -92,7 +93,6 @@ def compute_regret(
     state,
     key,
     states_per_iteration: int | None = None,
-    noise_floor_states: int = 10,
     *,
     learner=None,
     supervisor=None,
@@ -106,8 +106,6 @@ def compute_regret(
     n = int(state.iteration)
     if n < 2:
         raise ValueError(f"regret needs at least 2 completed iterations, the run has {n}")
-    if noise_floor_states < 1:
-        raise ValueError(f"noise_floor_states must be >= 1, got {noise_floor_states}")
     rollouts, horizon = cfg.rollouts_per_iteration, env.horizon
     per_it = horizon * rollouts
     take = per_it if states_per_iteration is None else min(per_it, states_per_iteration)
@@ -133,9 +131,9 @@ def compute_regret(
     t0 = time.perf_counter()
     final_labels = jax.block_until_ready(label(state.labeller, trajectories, history, keys))[:, cols]
     relabel_seconds = time.perf_counter() - t0
-    k = min(noise_floor_states, take)
+    # the label-noise floor: psi_N again on the states f_i averages over, with other keys
     fresh = jax.random.split(floor_key, n * per_it).reshape(n, rollouts, horizon, -1)
-    again = label(state.labeller, trajectories, history, fresh)[:, cols[:k]]
+    again = label(state.labeller, trajectories, history, fresh)[:, cols]
 
     losses = regret.per_iteration_losses(applied, history, states, final_labels, mask)
     score_all = jax.jit(
@@ -161,12 +159,11 @@ def compute_regret(
     hindsight = score_all(thetas)  # [M, n]: l_i(theta*_m) for every i
     curve = regret.regret_at_points(losses, hindsight, points)
     f = regret.supervisor_convergence(first_labels, final_labels, mask)
-    floor = regret.supervisor_convergence(final_labels[:, :k], again, mask[:, :k])
+    floor = regret.supervisor_convergence(final_labels, again, mask)
     upto = np.arange(n)[None, :] < points[:, None]
     out = {
         "iterations": n,
         "states_per_iteration": int(take),
-        "noise_floor_states_per_iteration": int(k),
         "final_supervisor": "the supervisor that labelled S_N (before the last update)",
         "relabel_seconds": relabel_seconds,
         "loss_theta_i": np.asarray(losses).tolist(),
@@ -176,10 +173,33 @@ def compute_regret(
         "supervisor_convergence": np.asarray(f).tolist(),
         "label_noise_floor": np.asarray(floor).tolist(),
         "growth_exponent": float(regret.growth_exponent(curve, n=points)),
+        "growth": _growth(curve, points),
     }
     if linear:
         out["theorem1"] = _theorem1(states, mask, env, f, history, jax.tree.map(lambda t: t[-1], thetas))
     return out
+
+
+def _growth(curve, points) -> dict | None:
+    """The growth verdict of the curve (:func:`fitjax.analysis.statistics.growth_verdict`), or
+    None for a run too short to have a regret point in every quarter."""
+    try:
+        return statistics.growth_verdict(np.asarray(curve), n=np.asarray(points)).as_dict()
+    except ValueError:
+        return None
+
+
+def growth_line(result: dict) -> str:
+    """One line on a regret result's growth: the verdict, rho with its interval, the exponent."""
+    g = result.get("growth")
+    exponent = f"log-log slope of the second half {result['growth_exponent']:.2f}"
+    if g is None:
+        return f"too few iterations for a growth verdict ({exponent})"
+    rho = g["rho"]
+    return (
+        f"{g['verdict']} (last-quarter / second-quarter increment {rho['estimate']:.2f}, 95% interval "
+        f"[{rho['low']:.2f}, {rho['high']:.2f}]; linear above {g['linear_rho']:.2f}; {exponent})"
+    )
 
 
 def plot_regret(result: dict, path: str, title: str) -> str:
@@ -194,7 +214,7 @@ def plot_regret(result: dict, path: str, title: str) -> str:
         n,
         result["regret"],
         marker="." if n.size < 30 else None,
-        label=f"empirical regret (exponent {result['growth_exponent']:.2f})",
+        label=f"empirical regret ({(result.get('growth') or {}).get('verdict', 'no verdict')})",
     )
     ref = np.asarray(result["regret"])[-1] * n / n[-1]
     ax.plot(n, ref, ":", color="gray", label="linear reference")
@@ -220,7 +240,6 @@ def analyse_run(
     run_dir: str,
     states_per_iteration: int | None = None,
     seed: int = 0,
-    noise_floor_states: int = 10,
     *,
     env=None,
     learner=None,
@@ -238,7 +257,6 @@ def analyse_run(
         state,
         jax.random.PRNGKey(seed),
         states_per_iteration,
-        noise_floor_states,
         learner=learner,
         supervisor=supervisor,
     )
@@ -265,23 +283,17 @@ def main(argv=None) -> int:
         help="analyse a random subsample of each iteration's states (default: all; every state is "
         "still labelled, as a supervisor may label a state from its trajectory)",
     )
-    p.add_argument(
-        "--noise-floor-states",
-        type=int,
-        default=10,
-        help="states per iteration whose labels by the final supervisor with other keys give the label-noise floor",
-    )
     p.add_argument("--seed", type=int, default=0, help="seed of the subsample and the floor's keys")
     args = p.parse_args(argv)
     fitjax.configure_cpu()
     try:
-        r = analyse_run(args.run, args.states_per_iteration, args.seed, args.noise_floor_states)
+        r = analyse_run(args.run, args.states_per_iteration, args.seed)
     except (ValueError, FileNotFoundError, CheckpointError) as err:
         print(f"fit_regret: error: {err}", file=sys.stderr)
         return 2
     print(
-        f"regret after {r['iterations']} iterations: {r['regret'][-1]:.4g}, growth exponent "
-        f"{r['growth_exponent']:.2f} ({'sublinear' if r['growth_exponent'] < 1 else 'not sublinear'}); "
+        f"regret after {r['iterations']} iterations: {r['regret'][-1]:.4g}, growth: "
+        f"{growth_line(r)}; "
         f"wrote {os.path.join(args.run, 'regret.json')} and regret.png"
     )
     return 0

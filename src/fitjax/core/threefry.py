@@ -1,13 +1,8 @@
 """``jax.random``'s normal and truncated-normal draws, bit for bit, as straight-line JAX code.
 
-JAX lowers its Threefry-2x32 hash on CPU as a rolled loop (five blocks of four rounds), whose
-state XLA:CPU updates in place; XLA:CPU emits in-place elementwise loops as scalar code (the
-vectoriser's runtime alias check fails when the input and the output are the same buffer).
-Written out, the 20 rounds fuse into one vectorised loop: on the 2-core CPU this project
-targets, 3.4 M random words took 4 ms instead of 21 ms. The draws are also computed as one flat
-vector and reshaped at the end: XLA:CPU vectorises a loop over a short innermost dimension
-(an observation's 17 numbers, an action's 7) poorly, and ``erf_inv`` ran 5x slower per element
-on ``[..., 7]`` arrays than on a flat one (docs/performance.md).
+JAX's rolled Threefry loop is updated in place, which XLA:CPU emits as scalar code; written out,
+the 20 rounds fuse into one vectorised loop, and the draws are computed flat because XLA:CPU
+vectorises a short innermost dimension poorly (docs/decisions.md, "Threefry as straight-line code").
 
 The functions reproduce ``jax.random.bits`` / ``normal`` / ``truncated_normal`` exactly
 (same key, same shape -> same bits) for JAX's default Threefry keys with

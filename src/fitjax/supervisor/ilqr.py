@@ -229,12 +229,6 @@ def shift(actions: jax.Array) -> jax.Array:
     return jnp.concatenate([actions[1:], actions[-1:]], axis=0)
 
 
-def label_states(ilqr: ILQR, states: jax.Array, init_actions: jax.Array) -> jax.Array:
-    """First iLQR action from each of ``states [N, O]`` (each solved from ``init_actions``);
-    a deterministic function of the state. Pure (vmap over states)."""
-    return jax.vmap(lambda s: ilqr.solve(s, init_actions)[0][0])(states)
-
-
 def mpc_episode(
     env,
     ilqr: ILQR,

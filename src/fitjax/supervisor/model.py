@@ -61,7 +61,7 @@ def check_particles(num_particles: int, num_members: int) -> None:
 def planner_params(state: EnsembleState) -> dict:
     """:func:`~fitjax.supervisor.network.model_params` plus each member's layers sliced out
     once (sliced inside the planner's loops, XLA:CPU copies every weight matrix at every step;
-    docs/performance.md)."""
+    docs/decisions.md)."""
     layers = state.params["layers"]
     members = tuple(
         tuple({"w": layer["w"][e], "b": layer["b"][e]} for layer in layers) for e in range(layers[0]["w"].shape[0])

@@ -119,7 +119,7 @@ def soft_bound_logvar(raw: jax.Array, max_logvar: jax.Array, min_logvar: jax.Arr
 
 def swish(x: jax.Array) -> jax.Array:
     """``x * sigmoid(x)``, written as ``x * (1 + tanh(x / 2)) / 2`` (within 2e-6 of it in
-    float32): XLA:CPU evaluates this form faster than ``1 / (1 + exp(-x))`` (docs/performance.md)."""
+    float32): XLA:CPU evaluates this form faster than ``1 / (1 + exp(-x))`` (docs/decisions.md)."""
     return x * (0.5 + 0.5 * jnp.tanh(0.5 * x))
 
 

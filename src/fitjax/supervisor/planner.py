@@ -44,21 +44,14 @@ class PlannerConfig:
     horizon: int = 25
     num_particles: int = 20
     cem: CEMConfig = CEMConfig()
-    # States planned per vmapped chunk in ``relabel`` (``lax.map`` over chunks). On 2 CPU
-    # cores, chunks of 8000-16000 particle rows (population x particles x chunk) were fastest:
-    # bigger vmaps overflow the caches (and wait for the slowest CEM early stop). The presets
-    # set it per network (see ``fitjax.supervisor.presets``).
+    # States planned per vmapped chunk in ``relabel`` (``lax.map`` over chunks); the presets size
+    # it per network, as bigger vmaps overflow the caches (docs/decisions.md, "Relabel chunk").
     relabel_chunk: int = 4
-    # Common random numbers: every candidate of a CEM iteration sees the same TS-inf sampling
-    # noise (PETS draws fresh noise per candidate). Each candidate's cost is still a TS-inf
-    # estimate, but candidates are ranked on their actions rather than on their noise, and
-    # the noise is drawn once per CEM iteration instead of once per candidate (on CPU the
-    # per-candidate draw dominated a cpu-preset plan; docs/performance.md).
+    # Common random numbers: every candidate of a CEM iteration sees the same TS-inf noise (PETS:
+    # fresh per candidate), so candidates are ranked on their actions (docs/decisions.md, "Shared planning noise").
     shared_noise: bool = False
-    # CEM's initial variance around a warm start (MPC's shifted previous solution, a label
-    # started from the learner's actions), as a fraction of PETS's (ub - lb)^2 / 16. PETS: 1.
-    # A plan from scratch (the midpoint: an episode's first MPC step, "scratch" labels)
-    # always starts with PETS's variance.
+    # CEM's initial variance around a warm start, as a fraction of PETS's (ub - lb)^2 / 16 (PETS: 1);
+    # a plan from the midpoint keeps PETS's (docs/decisions.md, "Warm-start variance").
     warm_start_variance: float = 1.0
     # Where each visited state's label plan starts (one of LABEL_STARTS):
     #   "scratch":    the midpoint with PETS's variance, every state on its own (PETS's plan);
@@ -73,7 +66,7 @@ class PlannerConfig:
     # ``label_schedule_iterations`` CEM iterations instead of ``labels.iterations`` until the
     # gap (the mean over visited states of |label - learner's action|^2, in squared action
     # units) first falls below ``label_schedule_gap``, then ``labels.iterations`` for the rest of
-    # the run. (docs/warm-start.md, "A label-budget schedule".)
+    # the run. (docs/decisions.md, "Label-budget schedule".)
     label_schedule_iterations: int = 0
     label_schedule_gap: float = 4.5
 
@@ -185,19 +178,15 @@ def make_planner(env, config: PlannerConfig = PlannerConfig()) -> Planner:
             nxt = model.predict(model.params, x, act, step_noise)
             return nxt, x
 
-        # The scan stacks each step's *incoming* state: stacking the new one made XLA:CPU
-        # compute it twice (once for the carry, once fused into the stacking). The costs of all
-        # steps are then evaluated after the rollout, as
-        # one batch (a running total in the carry is updated in place, which XLA:CPU emits as
-        # scalar code).
+        # The scan stacks each step's incoming state, as XLA:CPU computes a stacked new state twice
+        # (docs/decisions.md, "Horizon scan"); the costs follow in one batch after it.
         last, before = jax.lax.scan(step, particles, (actions, noise))  # [H, P, O]
         states = jnp.concatenate([before[1:], last[None]], axis=0)
         acts = jnp.broadcast_to(actions[:, None, :], (horizon, num_particles, actions.shape[-1]))
         before, states = pin_constant_dims(obs, before), pin_constant_dims(obs, states)
         costs = jax.vmap(step_cost)(before, acts, states)  # [H, P]
-        # Summed over steps and averaged over particles as a matrix-vector product, not a
-        # reduce: XLA:CPU fuses the whole cost computation into a reduction loop, which it does
-        # not vectorise (docs/performance.md).
+        # A matrix-vector product, not a reduce, which XLA:CPU would fuse into a scalar loop
+        # (docs/decisions.md, "Costs as a matrix–vector product").
         return jnp.einsum(
             "hp,h,p->",
             costs,

@@ -10,8 +10,8 @@
   TS-inf noise, a minimum number of model-training steps, 10 random start rollouts) and with
   warm-started CEM: MPC and labels start from a warm start with 1/16 of PETS's variance,
   labels with one CEM iteration (200 candidates) from MPC's shifted plan along the
-  learner's trajectory (see the comments below, docs/presets.md and docs/warm-start.md for
-  measurements). PETS run with this preset uses the same MPC as FIT's supervisor.
+  learner's trajectory (measurements: docs/decisions.md, "The supervisor (`cpu` preset)").
+  PETS run with this preset uses the same MPC as FIT's supervisor.
 - ``smoke``: tiny, for tests and CI.
 """
 
@@ -22,8 +22,6 @@ import dataclasses
 from fitjax.supervisor.cem import CEMConfig
 from fitjax.supervisor.network import EnsembleConfig
 from fitjax.supervisor.planner import PlannerConfig
-
-PRESETS = ("paper", "pets", "cpu", "smoke")
 
 PRESETS = ("paper", "pets", "cpu", "smoke")
 
@@ -39,7 +37,7 @@ class TaskSettings:
     population: int
     elites: int
     three_layer_decays: tuple[float, ...]  # decays of the paper preset's 3 x 500 network
-    # the cpu preset's ridge strength for the linear learner (the paper's: 1; see _cpu)
+    # the cpu preset's linear-learner ridge strength (docs/decisions.md, "Ridge strength on Reacher")
     cpu_ridge_alpha: float = 1.0
 
 
@@ -86,34 +84,30 @@ def _paper(task: TaskSettings) -> tuple[EnsembleConfig, PlannerConfig, int, floa
 
 
 def _cpu(task: TaskSettings) -> tuple[EnsembleConfig, PlannerConfig, int, float]:
-    # Each setting's measurement is in docs/presets.md: a 2 x 200 network, 5 particles (one per
-    # member), 3 CEM iterations, common TS-inf noise, >= 2000 model-training steps per fit, 10
-    # random start episodes, MPC warm-started with 1/16 of PETS's variance, and labels from
-    # MPC's own shifted plan along the learner's trajectory with one CEM iteration of 200. On
-    # Reacher the linear learner's ridge strength is 100: with the paper's 1, the fit on the first
-    # two episodes (two goals) extrapolated to other goals and scored -1748..-3625 at every seed.
+    # Sized for 2 CPU cores; the quoted names are the settings' entries in docs/decisions.md.
     decays = task.three_layer_decays[:1] + task.three_layer_decays[2:]
     ensemble = EnsembleConfig(
         num_members=5,
-        hidden_sizes=(200, 200),
+        hidden_sizes=(200, 200),  # "Planner size"
         weight_decays=decays,
         learning_rate=task.learning_rate,
         epochs=5,
         batch_size=32,
-        min_steps=2000,
+        min_steps=2000,  # "Model training steps": the first fits have few transitions
     )
+    # "Planner size": PETS's population, 3 iterations instead of 5
     cem = CEMConfig(population=task.population, elites=task.elites, iterations=3, alpha=0.1, epsilon=1e-3)
     planner = PlannerConfig(
         horizon=25,
-        num_particles=5,
-        shared_noise=True,
-        relabel_chunk=8,
+        num_particles=5,  # one per member ("Planner size")
+        shared_noise=True,  # "Shared planning noise"
+        relabel_chunk=8,  # "Relabel chunk"
         cem=cem,
-        warm_start_variance=1 / 16,
-        label_start="sequential",
-        label_cem=dataclasses.replace(cem, iterations=1, population=200, elites=20),
+        warm_start_variance=1 / 16,  # "Warm-start variance"
+        label_start="sequential",  # "Label start": what MPC would have planned there
+        label_cem=dataclasses.replace(cem, iterations=1, population=200, elites=20),  # "Label CEM budget"
     )
-    return ensemble, planner, 10, task.cpu_ridge_alpha
+    return ensemble, planner, 10, task.cpu_ridge_alpha  # "Random start rollouts", "Ridge strength on Reacher"
 
 
 def _smoke(task: TaskSettings) -> tuple[EnsembleConfig, PlannerConfig, int, float]:

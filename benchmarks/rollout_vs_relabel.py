@@ -16,7 +16,7 @@ peak RSS is its own), on the same machine in one run:
 Compile time (``jax.jit(f).lower(...).compile()``) is reported apart from steady state (median
 of warm calls, ``block_until_ready``). Then relabel scaling (number of states, chunk size) and
 relabel sharded over ``--devices`` forced host devices
-(``fitjax.algorithms.sharding.make_sharded_relabel``). Without flags: every task, the
+(``fitjax.core.sharding.make_sharded_relabel``). Without flags: every task, the
 ``smoke`` and ``cpu`` presets, both precisions; ``--quick``: a tiny harness check (Cartpole,
 ``smoke``, 10 steps, persistent compilation cache on).
 
@@ -277,7 +277,7 @@ def child_scaling(a):
 
 def child_devices(a):
     """Relabel of the episode's states: unsharded vs ``make_sharded_relabel`` on 1 and N devices."""
-    from fitjax.algorithms.sharding import make_mesh, make_sharded_relabel
+    from fitjax.core.sharding import make_mesh, make_sharded_relabel
 
     sup, state, obs = _trained_supervisor(a)
     obs = _tile(obs, a["devices_states"])
@@ -675,7 +675,7 @@ def markdown(args, rows, study_rows, info, minutes) -> list[str]:
     if devices:
         lines += [
             "",
-            "## Sharded relabel (`fitjax.algorithms.sharding.make_sharded_relabel`), "
+            "## Sharded relabel (`fitjax.core.sharding.make_sharded_relabel`), "
             f"`--xla_force_host_platform_device_count={args.devices}` in a subprocess",
             "",
             "Forced host devices share the same CPU cores, so this checks the mechanism and "

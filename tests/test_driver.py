@@ -196,3 +196,36 @@ def test_registered_tasks_and_bad_tasks():
         check_learner(object())
     with pytest.raises(ProtocolError, match="not a fitjax Supervisor: it has no init, label"):
         check_supervisor(NoStep())
+
+
+def test_distillation_from_a_frozen_supervisor(tmp_path):
+    """Two stages: PETS trains, then FIT's learner is distilled from PETS's final supervisor,
+    frozen (``supervisor_from``): the supervisor never changes, its labels are that supervisor's,
+    and the run resumes from its config.json alone."""
+    import jax
+
+    from fitjax.runs.restore import frozen_from_run
+    from fitjax.supervisor.frozen import FrozenSupervisor
+
+    pets_dir = tmp_path / "pets"
+    _train(_config(algo="pets", iterations=2, eval_supervisor_every=0), pets_dir)
+    cfg = _config(iterations=3, supervisor_from=str(pets_dir), eval_supervisor_every=0)
+    out = tmp_path / "distil"
+    _train(dataclasses.replace(cfg, iterations=2), out)
+    _train(cfg, out, resume=True)
+    rows = runs.read_metrics(out)
+    assert [r["iteration"] for r in rows] == [1, 2, 3] and not any("model/loss" in r for r in rows)
+    assert runs.read_run_config(str(out))["config"]["supervisor_from"] == str(pets_dir)
+    _, _, pets_state, _ = runs.restore_run(str(pets_dir))
+    _, _, state, _ = runs.restore_run(str(out))
+    leaves = lambda s: jax.tree.leaves(s.ensemble.params)
+    for a, b in zip(leaves(pets_state.supervisor), leaves(state.supervisor)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    frozen = frozen_from_run(str(pets_dir))
+    assert isinstance(frozen, FrozenSupervisor) and "iteration 2" in repr(frozen)
+    with pytest.raises(ValueError, match="not a run folder"):
+        frozen_from_run(str(tmp_path / "nowhere"))
+    with pytest.raises(ValueError, match="not for this task"):
+        frozen_from_run(str(pets_dir), env=envs.make("cartpole"))
+    with pytest.raises(ValueError, match="FIT only"):
+        _config(algo="pets", supervisor_from=str(pets_dir)).validate()

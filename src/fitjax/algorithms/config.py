@@ -55,6 +55,13 @@ class RunConfig:
     eval_episodes: int = 5
     eval_supervisor_every: int = 10
     eval_supervisor_episodes: int = 3
+    # Devices the supervisor's labels are split over (the first N of jax.devices(); 1 = no
+    # split). The labels equal one device's (docs/multi-device.md); checked against the
+    # devices JAX sees when the supervisor is built.
+    label_devices: int = 1
+    # FIT only: label with the final supervisor of this run folder, frozen (DAgger distillation
+    # of a trained controller, fitjax.supervisor.frozen); "" = FIT's improving supervisor.
+    supervisor_from: str = ""
     env_overrides: tuple[tuple[str, Any], ...] = ()
 
     def validate(self) -> RunConfig:
@@ -79,6 +86,12 @@ class RunConfig:
             )
         if self.planner.scheduled and self.algo != "fit":
             problems.append("planner.label_schedule_iterations applies to FIT only (PETS labels no states)")
+        if self.supervisor_from and self.algo != "fit":
+            problems.append("supervisor_from applies to FIT only (a frozen supervisor labels FIT's states)")
+        if self.label_devices < 1:
+            problems.append(f"label_devices must be >= 1, got {self.label_devices}")
+        elif self.label_devices > 1 and self.algo != "fit":
+            problems.append("label_devices applies to FIT only (PETS labels no states)")
         for name in ("eval_every", "eval_supervisor_every"):
             if getattr(self, name) < 0:
                 problems.append(f"{name} must be >= 0, got {getattr(self, name)}")

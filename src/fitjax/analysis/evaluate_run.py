@@ -26,10 +26,10 @@ import numpy as np
 import fitjax
 from fitjax import runs
 from fitjax.algorithms import evaluation
-from fitjax.algorithms.build import make_init_step
 from fitjax.algorithms.config import config_from_dict
 from fitjax.protocols import has_goal_distance
 from fitjax.runs.checkpoint import CheckpointError
+from fitjax.runs.restore import build_algorithm
 
 
 def _summary(env, traj, who: str, radius: float) -> dict:
@@ -95,7 +95,7 @@ def evaluate_run(
         "seed": seed,
         "success_radius": success_radius,
     }
-    algorithm = make_init_step(cfg, env, learner, supervisor)
+    algorithm = build_algorithm(cfg, env, learner, supervisor)[1]
     if cfg.algo == "fit" and episodes:
         act = algorithm.learner.act
         traj = jax.jit(lambda p, r, k: evaluation.policy_episodes(env, act, p, r, k))(

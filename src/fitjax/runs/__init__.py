@@ -37,9 +37,10 @@ from fitjax.runs.folder import (
     write_json_atomic,
     write_summary,
 )
-from fitjax.runs.restore import restore_run
+from fitjax.runs.restore import frozen_from_run, restore_run
 
 __all__ = [
+    "frozen_from_run",
     "TrainError",
     "seed_folders",
     "train",

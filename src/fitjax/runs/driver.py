@@ -28,7 +28,6 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm import tqdm
 
-from fitjax.algorithms.build import make_algorithm
 from fitjax.algorithms.config import RunConfig, config_from_dict, setting_paths
 from fitjax.runs import checkpoint, folder, loggers, restore
 
@@ -149,6 +148,12 @@ def _index(tree: Any, i: int) -> Any:
     return jax.tree.map(lambda x: x[i], tree)
 
 
+def _placed(compiled, arg):
+    """``compiled(arg)`` with ``arg`` on the devices ``compiled`` was built for (a step that
+    labels over several devices returns its state there; an evaluation runs on one)."""
+    return compiled(jax.device_put(arg, compiled.input_shardings[0][0]))
+
+
 class _Program:
     """The algorithm's functions, vmapped over seeds when there are several, compiled once."""
 
@@ -189,9 +194,11 @@ class _Program:
         self._t_start = t_start
         self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=max(1, min(len(jobs), os.cpu_count() or 1)))
         futures = {name: self._pool.submit(build, name, fn, args) for name, fn, args in jobs}
-        self.init = lambda keys: futures["init"].result()(keys)
-        self.step = lambda state: futures["step"].result()(state)
-        self.evaluations = [(e, lambda state, f=futures[f"{e.who} evaluation"]: f.result()(state)) for e, _ in due]
+        self.init = lambda keys: _placed(futures["init"].result(), keys)
+        self.step = lambda state: _placed(futures["step"].result(), state)
+        self.evaluations = [
+            (e, lambda state, f=futures[f"{e.who} evaluation"]: _placed(f.result(), state)) for e, _ in due
+        ]
         self._futures = futures
 
     def mark_started(self) -> None:
@@ -353,7 +360,7 @@ class _Options:
 
 def _train_locked(config, runs, resume, env, learner, supervisor, parts, options: _Options):
     say = options.say
-    env, algorithm = make_algorithm(config, env, learner, supervisor)
+    env, algorithm = restore.build_algorithm(config, env, learner, supervisor)
     extending = [r for r in runs if r.previous_iterations and r.previous_iterations[-1] < config.iterations]
     for run in runs:  # an extension is recorded before any state changes
         if run in extending:

@@ -7,7 +7,7 @@ iterations, which is exactly what a run created with that many iterations holds 
 number of steps: the unused rows of a buffer are zeros, and every random draw over buffer rows
 is made per row (:func:`fitjax.core.buffer.per_row_uniform`), so nothing the algorithms compute
 depends on the capacity. A grown run therefore continues as the longer run would have (up to
-float rounding in reductions over the padded rows); see ``docs/extending-runs.md``.
+float rounding in reductions over the padded rows); see ``docs/training.md``.
 """
 
 from __future__ import annotations
@@ -21,14 +21,44 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from fitjax.algorithms.build import make_algorithm, make_init_step
+from fitjax.algorithms.build import make_algorithm, make_env
 from fitjax.algorithms.config import RunConfig, config_from_dict
 from fitjax.runs import checkpoint, folder
 
 
+def frozen_from_run(run_dir: str, env=None):
+    """The final supervisor of the run in ``run_dir`` (its newest checkpoint), frozen
+    (:class:`fitjax.supervisor.frozen.FrozenSupervisor`). ``env``: the distilling run's task,
+    which must be the run's (checked by class and sizes)."""
+    from fitjax.supervisor import supervisor_from_config
+    from fitjax.supervisor.frozen import FrozenSupervisor
+
+    if not os.path.isdir(run_dir):
+        raise ValueError(f"supervisor_from: {run_dir!r} is not a run folder")
+    cfg, run_env, state, iteration = restore_run(run_dir)
+    if env is not None:
+        same = (env.observation_size, env.action_size) == (run_env.observation_size, run_env.action_size)
+        if type(env).__name__ != type(run_env).__name__ or not same:
+            raise ValueError(
+                f"supervisor_from: {run_dir!r} trained a supervisor for {cfg.env!r} "
+                f"(observation {run_env.observation_size}, action {run_env.action_size}), not for this task"
+            )
+    inner = supervisor_from_config(cfg, run_env)
+    return FrozenSupervisor(inner, state.supervisor, f"{run_dir} at iteration {iteration}")
+
+
+def build_algorithm(config: RunConfig, env=None, learner=None, supervisor=None):
+    """:func:`fitjax.algorithms.build.make_algorithm`, with ``config.supervisor_from``'s frozen
+    supervisor unless a supervisor is given."""
+    env = make_env(config) if env is None else env
+    if config.supervisor_from and supervisor is None:
+        supervisor = frozen_from_run(config.supervisor_from, env)
+    return make_algorithm(config, env, learner, supervisor)
+
+
 def state_shapes(config: RunConfig, env, learner=None, supervisor=None) -> Any:
     """``jax.eval_shape`` of the algorithm's ``init`` for ``config``: the state's shapes."""
-    init = make_init_step(config, env, learner, supervisor).init
+    init = build_algorithm(config, env, learner, supervisor)[1].init
     return jax.eval_shape(init, jax.random.PRNGKey(0))
 
 
@@ -87,7 +117,7 @@ def restore_run(run_dir: str, env=None, learner=None, supervisor=None):
     """
     saved = folder.read_run_config(run_dir)
     cfg = config_from_dict(saved["config"])
-    env, algorithm = make_algorithm(cfg, env, learner, supervisor)
+    env, algorithm = build_algorithm(cfg, env, learner, supervisor)
     like = jax.eval_shape(algorithm.init, jax.random.PRNGKey(0))
     ckpt_dir = os.path.join(os.path.abspath(run_dir), folder.CHECKPOINT_DIR)
     parts = {"learner": learner, "supervisor": supervisor}

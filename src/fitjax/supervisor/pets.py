@@ -6,6 +6,9 @@ plans at every visited state with the label settings of :class:`PlannerConfig`; 
 schedule (``label_schedule_iterations``) the labels run the larger CEM budget until the
 label-learner gap first falls below ``label_schedule_gap``, and the state remembers whether it
 has (``label_gap_was_small``) and which budget labelled the newest states (``labelled_far``).
+
+With a ``label_mesh`` the labels are split over its devices (:func:`label_function`,
+docs/multi-device.md); without one (the default) they are computed as on one device.
 """
 
 from __future__ import annotations
@@ -15,13 +18,15 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 from flax import struct
+from jax.sharding import Mesh
 
 from fitjax.core.buffer import Buffer, buffer_add, buffer_init
 from fitjax.core.rollout import Trajectory, batched_episodes, uniform_random_policy
+from fitjax.core.sharding import make_mesh, shard_rows
 from fitjax.protocols import check_env
 from fitjax.supervisor.ensemble import EnsembleConfig, EnsembleState, make_ensemble
 from fitjax.supervisor.model import DynamicsModel, check_particles
-from fitjax.supervisor.planner import PlannerConfig, make_planner
+from fitjax.supervisor.planner import Planner, PlannerConfig, learner_warm_starts, make_planner
 
 
 @struct.dataclass
@@ -34,6 +39,36 @@ class PetsSupervisorState:
     labelled_far: jax.Array  # bool: the newest labels used the schedule's larger budget
 
 
+def label_function(planner: Planner, mesh: Mesh | None = None):
+    """``(model, obs [R, T, O], actions [R, T, A], keys [R, T, 2]) -> labels [R, T, A]``:
+    ``planner.label_trajectories``, split over the devices of ``mesh`` when given.
+
+    With ``label_start="sequential"`` each trajectory is labelled in time order, so the
+    trajectories are split (``R`` rows). With ``"scratch"`` or ``"learner"`` every state is
+    planned on its own: the ``R * T`` states are split (the learner's warm starts are taken from
+    the whole trajectories first), each device's share a multiple of the unsharded call's chunk
+    (``min(relabel_chunk, R * T)``) so that every chunk is planned as on one device.
+    """
+    if mesh is None:
+        return planner.label_trajectories
+    config = planner.config
+    if config.label_start == "sequential":
+        return shard_rows(planner.label_trajectories, mesh)
+    fill = planner.initial_mean[0]
+    warm = config.label_start == "learner"
+
+    def states(model, obs, actions, keys):
+        r, t = obs.shape[:2]
+        flat = lambda x: x.reshape((r * t,) + x.shape[2:])
+        starts = ()
+        if warm:
+            starts = (flat(jax.vmap(lambda a: learner_warm_starts(a, config.horizon, fill))(actions)),)
+        fn = shard_rows(planner.relabel_keyed, mesh, multiple=min(config.relabel_chunk, r * t))
+        return fn(model, flat(obs), flat(keys), *starts).reshape(r, t, -1)
+
+    return states
+
+
 def add_transitions(buffer: Buffer, traj: Trajectory) -> Buffer:
     """Append every (obs, action, next_obs) of a batch of episodes ``[R, H, ...]``."""
     flat = lambda x: x.reshape((-1,) + x.shape[2:])
@@ -43,7 +78,14 @@ def add_transitions(buffer: Buffer, traj: Trajectory) -> Buffer:
 class PetsSupervisor:
     """PETS as FIT's supervisor and as the PETS baseline's controller, for one task."""
 
-    def __init__(self, env, ensemble_config: EnsembleConfig, planner_config: PlannerConfig, random_rollouts: int = 1):
+    def __init__(
+        self,
+        env,
+        ensemble_config: EnsembleConfig,
+        planner_config: PlannerConfig,
+        random_rollouts: int = 1,
+        label_mesh: Mesh | None = None,
+    ):
         check_env(env, planning=True)
         check_particles(planner_config.num_particles, ensemble_config.num_members)
         if random_rollouts < 1:
@@ -57,6 +99,10 @@ class PetsSupervisor:
         self.scheduled = planner_config.scheduled
         self.far_planner = make_planner(env, planner_config.labelling_while_far()) if self.scheduled else self.planner
         self.config = planner_config
+        # the labels, split over label_mesh's devices when given (label_function)
+        self.label_mesh = label_mesh
+        self._label_near = label_function(self.planner, label_mesh)
+        self._label_far = label_function(self.far_planner, label_mesh) if self.scheduled else self._label_near
 
     # ------------------------------------------------------------------ the protocol
     def init(self, key: jax.Array, capacity: int) -> PetsSupervisorState:
@@ -70,11 +116,11 @@ class PetsSupervisor:
         if self.scheduled:
             labels = jax.lax.cond(
                 far,
-                lambda: self.far_planner.label_trajectories(model, obs, actions, keys),
-                lambda: self.planner.label_trajectories(model, obs, actions, keys),
+                lambda: self._label_far(model, obs, actions, keys),
+                lambda: self._label_near(model, obs, actions, keys),
             )
         else:
-            labels = self.planner.label_trajectories(model, obs, actions, keys)
+            labels = self._label_near(model, obs, actions, keys)
         flat = lambda x: x.reshape((-1, x.shape[-1]))
         gap = jnp.mean(jnp.sum((flat(labels) - flat(actions)) ** 2, -1))
         state = state.replace(
@@ -132,13 +178,32 @@ class PetsSupervisor:
 
 
 def make_supervisor(
-    env, ensemble_config: EnsembleConfig, planner_config: PlannerConfig, random_rollouts: int = 1
+    env,
+    ensemble_config: EnsembleConfig,
+    planner_config: PlannerConfig,
+    random_rollouts: int = 1,
+    label_mesh: Mesh | None = None,
 ) -> PetsSupervisor:
     """The PETS supervisor for ``env`` (the ensemble with the env's model-input hook and the
-    planner over it)."""
-    return PetsSupervisor(env, ensemble_config, planner_config, random_rollouts)
+    planner over it; the labels split over ``label_mesh`` when given)."""
+    return PetsSupervisor(env, ensemble_config, planner_config, random_rollouts, label_mesh)
+
+
+def label_mesh(devices: int) -> Mesh | None:
+    """The mesh ``RunConfig.label_devices`` asks for: the first ``devices`` of ``jax.devices()``
+    (every process's, after ``jax.distributed.initialize()``), axis ``"rows"``; None for 1."""
+    if devices == 1:
+        return None
+    available = jax.device_count()
+    if not 1 <= devices <= available:
+        raise ValueError(
+            f"label_devices={devices}: JAX sees {available} {jax.default_backend()} device(s) "
+            f"(choose 1 to {available}; docs/multi-device.md)"
+        )
+    return make_mesh("rows", jax.devices()[:devices])
 
 
 def supervisor_from_config(config: Any, env) -> PetsSupervisor:
     """The PETS supervisor a :class:`fitjax.algorithms.config.RunConfig` describes."""
-    return PetsSupervisor(env, config.ensemble, config.planner, config.random_rollouts)
+    mesh = label_mesh(getattr(config, "label_devices", 1))
+    return PetsSupervisor(env, config.ensemble, config.planner, config.random_rollouts, mesh)

@@ -1,18 +1,24 @@
-"""Relabelling and multi-seed FIT sharded over a device mesh (``jax.sharding`` + ``shard_map``).
+"""Work split over a device mesh (``jax.sharding`` + ``shard_map``): FIT's labels, a batch of
+relabelled states, independent seeds.
 
 The same code runs on one device and on N (CPU host devices, GPUs, or every device of a
-multi-host job after ``jax.distributed.initialize()``):
+multi-host job after ``jax.distributed.initialize()``; docs/multi-device.md):
 
-* :func:`sharded_relabel` labels a batch of states with the planner, the states axis split
-  over the mesh. Each state ``i`` is planned with ``jax.random.split(key, n)[i]``, the key
-  :meth:`fitjax.supervisor.planner.Planner.relabel` gives it, so the actions equal the unsharded
-  relabel's (bit for bit when the per-chunk batch matches; see ``chunk``).
+* :func:`shard_rows` wraps a function whose arguments and result have a leading row axis so
+  that each device computes its share of the rows, inside or outside ``jit``. The PETS
+  supervisor labels through it when given a mesh (``PetsSupervisor(..., label_mesh=...)``,
+  ``RunConfig.label_devices``): trajectories (``label_start="sequential"``) or single states
+  (``"scratch"``, ``"learner"``) are the rows.
+* :func:`make_sharded_relabel` labels a batch of states from scratch with the planner, the
+  states split over the mesh. Each state ``i`` is planned with ``jax.random.split(key, n)[i]``,
+  the key :meth:`fitjax.supervisor.planner.Planner.relabel` gives it, so the actions equal the
+  unsharded relabel's (``benchmarks/rollout_vs_relabel.py --devices`` times it).
 * :func:`sharded_seeds` initialises one FIT (or PETS) state per key and runs iterations,
   ``vmap`` over seeds with the seed axis split over the mesh.
 
-Both pad the sharded axis to a multiple of the device count with copies of the last row and
+All pad the sharded axis to a multiple of the device count with copies of the last row and
 drop the padding from the result. Every device runs its shard independently (``shard_map``:
-no collectives), the model parameters are replicated.
+no collectives); whatever is not split (the model parameters) is replicated.
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ from jax.sharding import PartitionSpec as P
 
 from fitjax.core.chunks import pad_to_multiple
 
-__all__ = ["make_mesh", "make_sharded_relabel", "sharded_relabel", "sharded_seeds"]
+__all__ = ["make_mesh", "make_sharded_relabel", "shard_rows", "sharded_seeds"]
 
 
 def make_mesh(axis_name: str = "states", devices: Sequence[Any] | None = None) -> Mesh:
@@ -42,6 +48,51 @@ def _axis(mesh: Mesh) -> tuple[str, int]:
         raise ValueError(f"want a 1-D mesh, got axes {mesh.axis_names} of shape {dict(mesh.shape)}")
     name = mesh.axis_names[0]
     return name, int(mesh.shape[name])
+
+
+def shard_rows(fn: Callable, mesh: Mesh, replicated: int = 1, multiple: int = 1) -> Callable:
+    """``fn`` with its rows split over the devices of the 1-D ``mesh``.
+
+    ``fn(*fixed, *rows) -> out``: the first ``replicated`` positional arguments (pytrees: a
+    model, its parameters) go to every device whole; every leaf of the other arguments has the
+    same leading row count ``N``, and so does every leaf of ``out``; row ``i`` of ``out`` must
+    depend on row ``i`` of the inputs only (each device sees its own rows). The rows are padded
+    with copies of the last row to a multiple of ``multiple`` x the device count, each device
+    calls ``fn`` on its block of rows, and the padding is dropped.
+
+    The wrapped function is traceable: call it inside ``jit`` (FIT's step) or ``vmap``. Inputs
+    and result are constrained to be replicated over the mesh, so only ``fn`` itself is split
+    and the computation around it is left as it is. Each device compiles ``fn`` for its block's
+    shape: when that shape equals the unsharded call's (``multiple`` can arrange it for a
+    chunked ``fn``), the rows come out bit for bit the same.
+    """
+    name, num_devices = _axis(mesh)
+    if replicated < 0 or multiple < 1:
+        raise ValueError(f"shard_rows: replicated must be >= 0 and multiple >= 1, got {replicated}, {multiple}")
+    whole = NamedSharding(mesh, P())
+
+    def sharded(*args):
+        if len(args) <= replicated:
+            raise ValueError(f"shard_rows: {len(args)} argument(s), but the first {replicated} are replicated")
+        fixed, rows = args[:replicated], args[replicated:]
+        counts = {jnp.shape(x)[0] if jnp.ndim(x) else None for x in jax.tree.leaves(rows)}
+        if len(counts) != 1 or None in counts:
+            raise ValueError(f"shard_rows: the row arguments' leading sizes differ or are missing: {counts}")
+        (n,) = counts
+        padded = jax.tree.map(
+            lambda x: pad_to_multiple(jax.lax.with_sharding_constraint(x, whole), multiple * num_devices), rows
+        )
+        mapped = jax.shard_map(
+            fn,
+            mesh=mesh,
+            in_specs=(P(),) * replicated + (P(name),) * len(rows),
+            out_specs=P(name),
+            check_vma=False,
+        )
+        out = mapped(*fixed, *padded)
+        return jax.tree.map(lambda x: jax.lax.with_sharding_constraint(x[:n], whole), out)
+
+    return sharded
 
 
 def make_sharded_relabel(planner, mesh: Mesh | None = None, chunk: int | None = None) -> Callable[..., jax.Array]:
@@ -84,12 +135,6 @@ def make_sharded_relabel(planner, mesh: Mesh | None = None, chunk: int | None = 
         return fn(model, jax.device_put(padded, spec), jax.device_put(padded_keys, spec))[:n]
 
     return relabel
-
-
-def sharded_relabel(planner, model, states, key, mesh: Mesh | None = None, chunk: int | None = None):
-    """One call of :func:`make_sharded_relabel` (compiles on every call: for repeated
-    relabelling build the function once)."""
-    return make_sharded_relabel(planner, mesh, chunk)(model, states, key)
 
 
 def sharded_seeds(init: Callable, step: Callable, keys, mesh: Mesh | None = None, num_steps: int = 1):

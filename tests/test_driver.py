@@ -229,3 +229,11 @@ def test_distillation_from_a_frozen_supervisor(tmp_path):
         frozen_from_run(str(pets_dir), env=envs.make("cartpole"))
     with pytest.raises(ValueError, match="FIT only"):
         _config(algo="pets", supervisor_from=str(pets_dir)).validate()
+
+
+def test_a_resume_may_change_the_length_and_the_label_devices_only():
+    from fitjax.runs.driver import config_differences
+
+    saved = _config()
+    assert config_differences(saved, dataclasses.replace(saved, iterations=9, label_devices=2)) == []
+    assert config_differences(saved, dataclasses.replace(saved, eval_episodes=7)) == ["eval_episodes=5 (saved) vs 7"]

@@ -35,6 +35,9 @@ from fitjax.runs import checkpoint, folder, loggers, restore
 Callback = Callable[[int, list[dict[str, Any]]], None]
 # A finisher gets a finished run's folder and configuration (the regret analysis, say).
 Finisher = Callable[[str, RunConfig], None]
+# Settings a resume may change: the run's length (an extension) and the devices its labels are
+# split over (the labels are the same on any number, docs/multi-device.md).
+RESUMABLE_CHANGES = ("iterations", "label_devices")
 SHOWN = ("collection_return", "learner_return", "supervisor_return", "pets_return")
 
 
@@ -74,11 +77,13 @@ def _parts_record(env, learner, supervisor) -> dict[str, str]:
 
 
 def config_differences(saved: RunConfig, given: RunConfig) -> list[str]:
-    """``path: saved -> given`` for each setting (but the iteration count) that differs."""
+    """``path: saved -> given`` for each setting that differs (but :data:`RESUMABLE_CHANGES`)."""
     a = dict(setting_paths(saved))
     b = dict(setting_paths(given))
     return [
-        f"{k}={json.dumps(a[k])} (saved) vs {json.dumps(b.get(k))}" for k in a if k != "iterations" and a[k] != b.get(k)
+        f"{k}={json.dumps(a[k])} (saved) vs {json.dumps(b.get(k))}"
+        for k in a
+        if k not in RESUMABLE_CHANGES and a[k] != b.get(k)
     ]
 
 
@@ -137,7 +142,7 @@ def _plan_resume(run: SeedFolder, config: RunConfig, parts: dict[str, str]) -> R
         )
     if config.iterations > saved_cfg.iterations:
         run.previous_iterations.append(saved_cfg.iterations)
-    return dataclasses.replace(saved_cfg, iterations=config.iterations)
+    return dataclasses.replace(saved_cfg, **{k: getattr(config, k) for k in RESUMABLE_CHANGES})
 
 
 def _stack(states: list[Any]) -> Any:

@@ -1,7 +1,9 @@
 """One builder for a run: its task and the algorithm's pure functions.
 
-The driver, run restoring, the benchmarks and the study all build through :func:`make_algorithm`,
-so a run folder's ``config.json`` rebuilds exactly the functions that wrote it."""
+Everything builds through :func:`make_algorithm` (the driver, run restoring and
+``fitjax-evaluate`` through :func:`fitjax.runs.restore.build_algorithm`, which adds a frozen
+supervisor for ``supervisor_from``), so a run folder's ``config.json`` rebuilds exactly the
+functions that wrote it."""
 
 from __future__ import annotations
 

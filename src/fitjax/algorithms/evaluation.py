@@ -16,8 +16,8 @@ Metrics of one evaluation, for ``who`` in ``learner`` / ``supervisor`` / ``pets`
 ``{who}_return`` (mean over episodes), ``{who}_return_std``, ``{who}_episode_returns`` (one per
 episode) and, where the task defines ``goal_distance``, ``{who}_final_distance`` (mean distance
 of the last observation) and ``{who}_success_rate`` (share ending within
-``env.success_radius``). Iterations that are not evaluated report nothing (``None`` in
-``metrics.jsonl``).
+``env.success_radius``). Iterations that are not evaluated report nothing (the keys are
+absent from that ``metrics.jsonl`` row).
 """
 
 from __future__ import annotations

@@ -77,7 +77,7 @@ def plot_returns(run_dirs: list[str], out_path: str, title: str | None = None) -
                     label=f"{label_n} ({name})" if len(run_dirs) > 1 else label_n,
                 )
                 drawn += 1
-    for run in run_dirs:  # where a run was extended (docs/extending-runs.md)
+    for run in run_dirs:  # where a run was extended (docs/training.md)
         for at in _extended_from(run):
             ax.axvline(at + 0.5, color="gray", ls=":", lw=1)
             ax.text(

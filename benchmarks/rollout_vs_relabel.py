@@ -3,6 +3,12 @@ vs FIT's batched labelling of the visited states, and whole FIT / PETS iteration
 
     python benchmarks/rollout_vs_relabel.py --tasks reacher,pusher --presets cpu --precisions float32
 
+Without flags it measures every task, the ``smoke`` and ``cpu`` presets and both precisions.
+``--tasks``, ``--presets`` and ``--precisions`` (comma lists) pick fewer cases, ``--out-dir DIR``
+(default ``benchmarks/results``) is where the files go, and ``--quick`` is a tiny harness
+check (Cartpole, ``smoke``, 10 steps, persistent compilation cache on). ``--help`` lists the
+rest: the planner variants, the two relabel studies' switches, repetitions and time budget.
+
 For every task, preset, planner variant and precision, each case in its own subprocess (so its
 peak RSS is its own), on the same machine in one run:
 
@@ -14,15 +20,13 @@ peak RSS is its own), on the same machine in one run:
    iteration (``make_pets``'s step), both jitted, model training included.
 
 Compile time (``jax.jit(f).lower(...).compile()``) is reported apart from steady state (median
-of warm calls, ``block_until_ready``). Then relabel scaling (number of states, chunk size) and
-relabel sharded over ``--devices`` forced host devices
-(``fitjax.core.sharding.make_sharded_relabel``). Without flags: every task, the
-``smoke`` and ``cpu`` presets, both precisions; ``--quick``: a tiny harness check (Cartpole,
-``smoke``, 10 steps, persistent compilation cache on).
+of warm calls, ``block_until_ready``). Then, on Reacher with the ``cpu`` preset in float32,
+relabel scaling (number of states, chunk size; ``--no-scaling`` skips it) and relabel sharded
+over ``--devices`` forced host devices (``fitjax.core.sharding.make_sharded_relabel``;
+``--devices 0`` skips it).
 
 Writes ``rollout_vs_relabel.csv`` (one row per case), ``rollout_vs_relabel_scaling.csv``,
-``rollout_vs_relabel.md`` and ``rollout_vs_relabel.png`` under ``--out-dir`` (default
-``benchmarks/results``).
+``rollout_vs_relabel.md`` and ``rollout_vs_relabel.png`` under ``--out-dir``.
 """
 
 from __future__ import annotations
@@ -118,7 +122,7 @@ def _run_config(a):
         learner="linear",
         iterations=a["iterations"],
         ensemble=dataclasses.replace(preset.ensemble, precision=a["precision"]),
-        planner=planner_of(a["preset"], a["task"], a.get("variant", "preset")),
+        planner=planner_of(a["preset"], a["task"], a["variant"]),
         eval_every=0,
         eval_supervisor_every=0,
         env_overrides=(("horizon", a["horizon"]),) if a["horizon"] else (),
@@ -129,7 +133,7 @@ def _start_state(a, init, key, out):
     """FIT's start state (random rollout + first model fit). Set-up, not a measurement: it
     compiles through the persistent cache (cheap on reruns), which is then turned off again
     unless the run asked for it, so the measured compiles stay cold."""
-    fitjax.enable_compilation_cache(a["cache"] if isinstance(a["cache"], str) else None)
+    fitjax.enable_compilation_cache()
     c_init, out["fit_init_compile_s"] = C.timed_compile(jax.jit(init), key)
     jax.config.update("jax_enable_compilation_cache", bool(a["cache"]))
     return jax.block_until_ready(c_init(key))
@@ -317,19 +321,21 @@ def child_devices(a):
             }
         )
         print(rows[-1], flush=True)
-    return {"rows": rows, "peak_rss_mb": C.peak_rss_mb(), "device_count": n_dev}
+    return {"rows": rows, "peak_rss_mb": C.peak_rss_mb()}
 
 
 CHILDREN = {"learner": child_learner, "case": child_case, "scaling": child_scaling, "devices": child_devices}
 
 
-def child_main(spec: str):
+def child_main(spec: str) -> int:
+    """A child: runs the measurement its JSON spec names and prints its result line."""
     a = json.loads(spec)
     if a.get("cache"):
-        fitjax.enable_compilation_cache(a["cache"] if isinstance(a["cache"], str) else None)
+        fitjax.enable_compilation_cache()
     out = CHILDREN[a["kind"]](a)
     out["machine_info"] = C.machine_info()
     C.emit_json(out)
+    return 0
 
 
 # ============================================================================= parent
@@ -351,6 +357,18 @@ STUDY_COLUMNS = """
     compile_s relabel_s per_state_ms reps max_abs_diff_vs_unsharded peak_rss_mb
 """.split()  # rollout_vs_relabel_scaling.csv (+ machine columns)
 LEARNER_KEYS = ("learner_rollout_s", "learner_rollout_n", "learner_rollout_compile_s", "learner_return")
+SETTINGS = {
+    "horizon": 0,  # env horizon override (0: the task's)
+    "iterations": 5,  # RunConfig.iterations: the buffer capacities of the FIT/PETS states
+    "seed": 0,
+    "cache": False,  # persistent compilation cache in the children (off: compile times are cold)
+    "scaling_task": "reacher",  # task and preset of the two relabel studies (float32)
+    "scaling_preset": "cpu",
+    "scaling_states": [1, 16, 150, 300],  # states per relabel (the preset's chunk)
+    "scaling_chunks": [1, 4, 16, 64],  # chunk sizes, each on chunk_states states
+    "chunk_states": 64,
+    "devices_states": 32,  # states of the sharded-relabel case
+}  # the run's fixed settings (no flags)
 QUICK = {
     "tasks": "cartpole",
     "presets": "smoke",
@@ -359,10 +377,11 @@ QUICK = {
     "reps": 1,
     "iterations": 2,
     "budget": 5.0,
+    "cache": True,
     "scaling_task": "cartpole",
     "scaling_preset": "smoke",
-    "scaling_states": "1,10",
-    "scaling_chunks": "4",
+    "scaling_states": [1, 10],
+    "scaling_chunks": [4],
     "chunk_states": 10,
     "devices_states": 10,
 }
@@ -380,10 +399,6 @@ def build_parser() -> argparse.ArgumentParser:
         help="preset: the preset's planner; previous: the same without warm starts "
         "(labels from scratch with the controller's CEM, PETS's variance)",
     )
-    p.add_argument("--horizon", type=int, default=0, help="env horizon override (0: task default)")
-    p.add_argument(
-        "--iterations", type=int, default=5, help="RunConfig.iterations (sets buffer capacities of the FIT/PETS states)"
-    )
     p.add_argument("--reps", type=int, default=3, help="max warm calls per measurement (median)")
     p.add_argument(
         "--budget", type=float, default=30.0, help="stop repeating a measurement once its warm calls took this long (s)"
@@ -391,22 +406,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--devices", type=int, default=2, help="forced host device count of the sharded-relabel case (0: skip)"
     )
-    p.add_argument("--devices-states", type=int, default=32, help="states of the --devices case")
-    p.add_argument("--scaling-task", default="reacher")
-    p.add_argument("--scaling-preset", default="cpu")
-    p.add_argument("--scaling-states", default="1,16,150,300")
-    p.add_argument("--scaling-chunks", default="1,4,16,64")
-    p.add_argument("--chunk-states", type=int, default=64, help="states of the chunk-size study")
-    p.add_argument("--no-scaling", action="store_true")
-    p.add_argument(
-        "--cache",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="persistent compilation cache in the children (default: off, so compile times are cold; on with --quick)",
-    )
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-scaling", action="store_true", help="skip the relabel scaling study")
     p.add_argument("--out-dir", default=C.RESULTS)
     p.add_argument("--child", help=argparse.SUPPRESS)
+    p.set_defaults(**SETTINGS)
     return p
 
 
@@ -415,15 +418,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     args = C.parse_quick(build_parser(), QUICK, argv)
     if args.child:
         return args
-    args.cache = args.quick if args.cache is None else args.cache
     for name in ("tasks", "presets", "precisions", "variants"):
         setattr(args, name, getattr(args, name).split(","))
-    args.scaling_states = [int(x) for x in args.scaling_states.split(",")]
-    args.scaling_chunks = [int(x) for x in args.scaling_chunks.split(",")]
     C.check_choices(args.variants, VARIANTS, "variant")
-    for task in args.tasks + [args.scaling_task]:
+    for task in args.tasks:
         envs.env_class(task)
-    C.check_choices(args.presets + [args.scaling_preset], PRESETS, "preset")
+    C.check_choices(args.presets, PRESETS, "preset")
     C.check_choices(args.precisions, PRECISIONS, "precision")
     return args
 
@@ -497,32 +497,32 @@ def learner_rollouts(args, work: str) -> tuple[dict, dict]:
     tasks = set(args.tasks)
     if not args.no_scaling or args.devices:
         tasks.add(args.scaling_task)
-    results, files = {}, {}
+    results, episodes = {}, {}
     for task in sorted(tasks):
-        files[task] = os.path.join(work, f"{task}.npz")
+        episodes[task] = os.path.join(work, f"{task}.npz")
         print(f"[learner rollout] {task}", flush=True)
-        results[task] = _spawn({**child_spec(args), "kind": "learner", "task": task, "data": files[task]})
+        results[task] = _spawn({**child_spec(args), "kind": "learner", "task": task, "data": episodes[task]})
         r = results[task]
         print(f"  {r['learner_rollout_s']:.4f} s (compile {r['learner_rollout_compile_s']:.1f} s)", flush=True)
-    return results, files
+    return results, episodes
 
 
-def run_cases(args, learners: dict, files: dict) -> list[dict]:
+def run_cases(args, learners: dict, episodes: dict) -> list[dict]:
     """Every case in its own child: one CSV row each."""
     rows = []
     for task, preset, variant, planner, precision in cases(args):
         print(f"[case] {task} {preset} {variant} {precision}", flush=True)
         spec = {**child_spec(args), "kind": "case", "task": task, "preset": preset, "variant": variant}
-        r = _spawn({**spec, "precision": precision, "data": files[task]})
+        r = _spawn({**spec, "precision": precision, "data": episodes[task]})
         rows.append(case_row(r, learners[task], args, task, preset, variant, planner, precision))
         print("  " + ", ".join(f"{k}={C.fmt(rows[-1][k])}" for k in CASE_COLUMNS[5:20]), flush=True)
     return rows
 
 
-def run_studies(args, files: dict, info: dict) -> list[dict]:
+def run_studies(args, episodes: dict, info: dict) -> list[dict]:
     """The relabel scaling study and the sharded-relabel case (float32, the scaling task)."""
     spec = {**child_spec(args), "task": args.scaling_task, "preset": args.scaling_preset}
-    spec["data"] = files.get(args.scaling_task)
+    spec["data"] = episodes.get(args.scaling_task)
     rows = []
     if not args.no_scaling:
         print(f"[scaling] relabel, {args.scaling_task} {args.scaling_preset}", flush=True)
@@ -565,9 +565,7 @@ def chart(rows, path):
         ("pets_step_s", "PETS iteration"),
     ]
     short = {"float32": "f32", "bfloat16": "bf16"}
-    labels = [
-        f"{r['task']}\n{r['preset']} {r.get('variant', '')}\n{short.get(r['precision'], r['precision'])}" for r in rows
-    ]
+    labels = [f"{r['task']}\n{r['preset']} {r['variant']}\n{short.get(r['precision'], r['precision'])}" for r in rows]
     x = np.arange(len(rows))
     width = 0.8 / len(parts)
     fig, ax = plt.subplots(figsize=(max(6, 1.1 * len(rows) + 2), 4.5))
@@ -699,7 +697,8 @@ def write_outputs(args, rows, study_rows, info, minutes) -> list[str]:
     return lines
 
 
-def main(argv=None):
+def main(argv=None) -> int:
+    """Measure every case and the relabel studies, then write the CSVs, the markdown and the chart."""
     args = parse_args(argv)
     if args.child:
         return child_main(args.child)
@@ -707,11 +706,13 @@ def main(argv=None):
     info = C.machine_info()
     t_start = time.perf_counter()
     with tempfile.TemporaryDirectory() as work:
-        learners, files = learner_rollouts(args, work)
-        rows = run_cases(args, learners, files)
-        study_rows = run_studies(args, files, info)
-    lines = write_outputs(args, rows, study_rows, info, (time.perf_counter() - t_start) / 60)
+        learners, episodes = learner_rollouts(args, work)
+        rows = run_cases(args, learners, episodes)
+        study_rows = run_studies(args, episodes, info)
+    minutes = (time.perf_counter() - t_start) / 60
+    lines = write_outputs(args, rows, study_rows, info, minutes)
     print("\n".join(lines))
+    return 0
 
 
 if __name__ == "__main__":

@@ -63,6 +63,10 @@ def test_rollout_vs_relabel_cases_rows_and_report_from_fake_timings(tmp_path):
     preset, previous = bench.cases(full)
     assert (preset[2], previous[2]) == ("preset", "previous")
     assert previous[3].label_start == "scratch" and previous[3].label_cem is None
+    # the fixed settings: --quick's for the harness check, the committed runs' otherwise
+    assert (args.cache, args.horizon, args.scaling_states) == (True, 10, [1, 10])
+    assert (full.cache, full.horizon, full.scaling_task) == (False, 0, "reacher")
+    assert full.scaling_states == [1, 16, 150, 300]
     learner = {"horizon": 10, "learner_rollout_s": 0.01, "learner_rollout_n": 3}
     learner.update(learner_rollout_compile_s=2.0, learner_return=-5.0)
     info = bench.C.machine_info()

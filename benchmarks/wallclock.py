@@ -1,6 +1,6 @@
 """Return against training wall-clock: FIT's learner vs PETS, from finished run folders.
 
-    python benchmarks/wallclock.py --pairs benchmarks/results/table1 --out benchmarks/results/table1_wallclock
+    python benchmarks/wallclock.py --pairs benchmarks/results/table1_3_seeds --out benchmarks/results/table1_wallclock
 
 ``--pairs DIR`` compares every finished FIT cell of a Table 1 folder (``fitjax.study``) with the
 PETS cell of its task and seed (``--pets-from DIR``: the PETS cells of another folder, for a FIT

@@ -200,6 +200,19 @@ def test_evaluation_protocol(short_env):
     assert [e.who for e in pets.evaluations] == ["pets"]
     np.testing.assert_array_equal(jax.jit(pets.init)(jax.random.PRNGKey(4)).eval_key, s0.eval_key)
     assert make_fit(_config(eval_every=0, eval_supervisor_every=0), short_env).evaluations == ()
+    # the final measure: after the last iteration only, on more episodes; the schedule's
+    # evaluations step aside there, and its episodes extend the schedule's
+    final = make_fit(dataclasses.replace(cfg, final_eval_episodes=6), short_env).evaluations
+    assert [(e.name, e.episodes) for e in final] == [
+        ("learner evaluation", 4),
+        ("learner final evaluation", 6),
+        ("supervisor evaluation", 2),
+        ("supervisor final evaluation", 6),
+    ]
+    assert [[e.is_due(i, 3) for i in (1, 2, 3)] for e in final[:2]] == [[False, True, False], [False, False, True]]
+    last = jax.device_get(jax.jit(final[1].evaluate)(s))
+    np.testing.assert_allclose(last["learner_episode_returns"][:4], evaluated["learner_episode_returns"], rtol=1e-5)
+    assert last["learner_episode_returns"].shape == (6,)
 
 
 def make_learner_for(cfg, env):

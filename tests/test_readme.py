@@ -41,19 +41,19 @@ def test_default_run_numbers_are_the_committed_run():
 
 def test_table1_rows_are_the_committed_table():
     """Each README row (task, learner) quotes the committed table's learner / supervisor / PETS."""
-    with open(os.path.join(RESULTS, "table1", "table1.md"), encoding="utf-8") as f:
+    with open(os.path.join(RESULTS, "table1_3_seeds", "table1.md"), encoding="utf-8") as f:
         table = f.read()
     committed = {}
     for line in table.splitlines():
         cells = [c.strip() for c in line.strip("|").split("|")]
-        if len(cells) > 6 and cells[0] in ("reacher", "pusher") and "/" in cells[3]:
-            committed.setdefault((cells[0], cells[1]), cells[3:7])  # the first table: final evaluation
+        if len(cells) == 8 and cells[0] in ("reacher", "pusher") and "/" in cells[4]:
+            committed.setdefault((cells[0], cells[1]), cells[4:8])  # paper, then learner, supervisor, PETS
     rows = re.findall(r"^\| (Reacher|Pusher), (linear|MLP) \| (.+?) \| (.+?) \|$", _readme(), re.M)
     assert len(rows) == 4
     for task, learner, ours, paper in rows:
         quoted = [p.strip() for p in ours.split(" / ")]
         paper_cell, *cells = committed[(task.lower(), learner.lower())]
-        want = [re.sub(r" \(\d+\)$", "", c) for c in cells]
+        want = [re.sub(r" \[.*\]$", "", c) for c in cells]  # mean ± std, without the interval
         assert [q.replace("−", "-") for q in quoted] == want, (task, learner)
         assert paper.replace("−", "-") == paper_cell, (task, learner)
 

@@ -18,6 +18,8 @@ def test_sample_std_and_iqm():
     assert S.iqm(y) == pytest.approx(scipy.stats.trim_mean(y, 0.25))  # whole counts at the cuts
     # fractional cut points: n = 5 keeps ranks 2..4 with weights 0.75, 1, 0.75 around 2.5 values
     assert S.iqm([1, 2, 3, 4, 100]) == pytest.approx((0.75 * 2 + 3 + 0.75 * 4) / 2.5)
+    rows = np.asarray([[1, 2, 3, 4, 100], [5, 1, 9, 7, 3]], np.float64)
+    np.testing.assert_allclose(S.iqm(rows, axis=-1), [S.iqm(r) for r in rows])  # one per row, as the bootstrap needs
 
 
 def test_iqm_matches_rliable_if_installed():

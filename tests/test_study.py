@@ -12,6 +12,7 @@ import pytest
 
 from fitjax import runs, study
 from fitjax.algorithms.config import make_config
+from fitjax.analysis import table1
 from fitjax.runs import checkpoint
 
 
@@ -180,36 +181,30 @@ def test_render_table_figures_and_summary(tmp_path):
     result = study.render(out, ["reacher", "pusher"], [0, 1])
     assert result["cells"] == result["finished"] == 6
     table = open(os.path.join(out, "table1.md")).read()
-    # Reacher linear: the learner on MPC's 3 goals -43 ± 2 over 2 seeds (-42 on all 5), PETS
-    # -48 ± 2: the ratio and the claim compare the same goals (0.90, not 0.88)
+    # Reacher linear: every column on the 3 goals all cells share: the learner -41, -45 over
+    # 2 seeds (sample std 2.8; -42 on all 5 goals), PETS -50, -46; the ratio on the same goals
     row = next(line for line in table.splitlines() if line.startswith("| reacher | linear"))
-    assert "-43.0 ± 2.0 (2)" in row and "-48.0 ± 2.0 (2)" in row and "-60.0 ± 0.0 (2)" in row
-    assert "| holds (holds) | -42.0 ± 2.0 (2) |" in row and "0.90 (0.79)" in row
-    assert "| 0.200 / 0.200 / 0.200 |" in row
-    pusher = next(line for line in table.splitlines() if line.startswith("| pusher | linear"))
-    assert "does not hold" in pusher  # -90 vs -60 is 50% worse
+    assert "| 2 × 3 |" in row and "-43.0 ± 2.8 [-45.0, -41.0]" in row and "-48.0 ± 2.8 [-50.0, -46.0]" in row
+    assert "-60.0 ± 0.0" in row
+    claims = table[table.index("### Claims") :]
+    claim = next(line for line in claims.splitlines() if line.startswith("| reacher | linear"))
+    assert "0.90 [" in claim and "**inconclusive** (2 < 5 seeds)" in claim and "(paper: holds)" in claim
     assert table.count("## Preset") == 1
-    assert "| — | — (1.30) | — (does not hold) |" not in pusher  # seed 0 has both cells
     assert "Doing nothing (zero action) on the same episodes: pusher -120.0 (final distance 0.300 m)" in table
-    # the companion table: each cell's mean over its last 3 evaluations (iterations 2-4: value - 1)
-    late = table[table.index("last 3 supervisor evaluations") :]
-    late_row = next(line for line in late.splitlines() if line.startswith("| reacher | linear"))
-    assert "-44.0 ± 2.0 (2)" in late_row and "-49.0 ± 2.0 (2)" in late_row and "-61.0 ± 0.0 (2)" in late_row
-    assert late_row.endswith("| 0.90 | holds |")
+    assert "### Regret growth" in table and "### Aggregate" in table
     summary = json.load(open(os.path.join(out, "summary.json")))
     assert len(summary) == 6 and {c["cell"] for c in summary} >= {"reacher-pets-s1"}
     first = next(c for c in summary if c["cell"] == "reacher-fit-linear-s0")
     assert first["final"]["learner"]["return_mean"] == -40.0 and first["commit"] == "abcdef123456"
-    assert first["regret_final"] == pytest.approx(2.0)
-    assert first["late_returns_last_3_evaluations"] == {"learner": -41.0, study.SAME_GOALS: -42.0, "supervisor": -61.0}
+    assert first["regret_final"] == pytest.approx(2.0) and first["regret_growth"] == "sublinear"
     assert first[f"final_{study.SAME_GOALS}_return"] == -41.0
     for name in ("figure1.png", "figure2.png"):
         assert os.path.getsize(os.path.join(out, name)) > 10_000
     # the figures draw every task (each has its own configuration, so its own version key)
     cells = [study.load_cell(os.path.join(out, c["cell"])) for c in summary]
     assert {c["config"]["env"] for c in study.figure_cells(cells)} == {"reacher", "pusher"}
-    for rows in (study.table_rows(cells), study.table_rows(cells)[::-1]):  # whatever the version keys' order
-        text = study.render_table(rows)
+    for rows in (table1.table_rows(cells), table1.table_rows(cells)[::-1]):  # whatever the version keys' order
+        text = table1.render_table(rows, cells)
         assert text.index("| reacher | linear") < text.index("| pusher | linear")
 
 
@@ -225,7 +220,7 @@ def test_versions_are_never_mixed_in_one_row(tmp_path):
     table = open(os.path.join(out, "table1.md")).read()
     assert table.count("## Preset") == 2  # algorithm versions 2 and 3
     rows = [line for line in table.splitlines() if line.startswith("| reacher | linear") and "-34.70 /" in line]
-    assert len(rows) == 2 and any("-30.0 ± 0.0 (1)" in r for r in rows)
+    assert len(rows) == 2 and any("| -31.0 ± — [-31.0, -31.0] |" in r for r in rows)
     assert rows[0].split("|")[3] != rows[1].split("|")[3]  # different config ids
     # the figures draw one version per task: the one with the most cells
     cells = [study.load_cell(os.path.join(out, name)) for name in sorted(os.listdir(out))]
@@ -233,7 +228,7 @@ def test_versions_are_never_mixed_in_one_row(tmp_path):
     assert sorted(c["name"] for c in drawn) == ["reacher-fit-linear-s0", "reacher-pets-s0"]
 
 
-def test_ratio_and_claim_compare_matched_seeds_only(tmp_path):
+def test_the_ratio_compares_matched_seeds_only(tmp_path):
     out = str(tmp_path / "t")
     os.makedirs(out)
     with open(os.path.join(out, study.BASELINES_FILE), "w") as f:
@@ -242,9 +237,11 @@ def test_ratio_and_claim_compare_matched_seeds_only(tmp_path):
     _fake_cell(out, "reacher", "fit", "linear", 1, {"learner": -20.0, "supervisor": -50.0})
     _fake_cell(out, "reacher", "pets", None, 0, {"pets": -50.0})
     study.render(out, ["reacher"], [0, 1])
-    row = next(line for line in open(os.path.join(out, "table1.md")) if line.startswith("| reacher | linear"))
+    table = open(os.path.join(out, "table1.md")).read()
+    row = next(line for line in table.splitlines() if line.startswith("| reacher | linear"))
+    claim = next(line for line in table[table.index("### Claims") :].splitlines() if line.startswith("| reacher"))
     # the learner column averages both seeds; the ratio only seed 0, the one PETS has (same goals)
-    assert "-31.0 ± 10.0 (2)" in row and "| 0.82 [seed 0] (0.79) | holds [seed 0] (holds) |" in row
+    assert "-31.0 ± 14.1" in row and claim.split("|")[3].strip().startswith("0.82 [0.82, 0.82]")
 
 
 def test_finished_cells_are_skipped_and_only_compact_files_copied(tmp_path):

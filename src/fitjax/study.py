@@ -1,7 +1,7 @@
 """The paper's experiments as one resumable study: Table 1 and Figures 1-2.
 
     python -m fitjax.study table1 --out benchmarks/results/table1 [--tasks reacher pusher]
-        [--learners linear mlp] [--seeds 0 1 2] [--preset cpu] [--iterations 100] [--jobs 1]
+        [--learners linear mlp] [--seeds 0 1 2 3 4] [--final-episodes 20] [--preset cpu] [--iterations 100] [--jobs 1]
         [--seeds-per-job N] [--runs-dir runs/table1] [--regret-states 30] [--no-pets]
         [--render-only] [-- EXTRA TRAIN.PY SETTINGS]
 
@@ -20,12 +20,13 @@ job the study copies its finished cells' compact results (``metrics.jsonl``,
 ``config.json``, ``versions.json``, ``summary.json``, ``regret.json``; never checkpoints) to
 ``--out/<cell>/`` and renders, from whatever has finished:
 
-* ``table1.md``: the paper's Table 1 beside ours (final learner, supervisor and PETS returns
-  of the evaluation protocol of :mod:`fitjax.algorithms.evaluation` at the last iteration, mean ± std
-  over seeds), seeds finished, learner/PETS ratio and the paper's "within 16% of PETS" claim;
+* ``table1.md`` (:mod:`fitjax.analysis.table1`): the paper's Table 1 beside ours (the final
+  evaluation of learner, supervisor and PETS on ``--final-episodes`` shared goals: mean, sample
+  std and 95% interval over seeds), the paper's claims as holds / does not hold / inconclusive
+  on paired comparisons, a PETS-normalised aggregate and the regret's growth verdicts;
 * ``figure1.png`` (Reacher and Pusher regret of the linear learner; training curves of the
   linear learner, its supervisor and PETS) and ``figure2.png`` (the curves for the MLP
-  learner): mean and min-max band over seeds, the paper's final values as marks and the
+  learner): mean and 95% bootstrap band over seeds, the paper's final values as marks and the
   zero-action return as a baseline;
 * ``summary.json``: every cell's seed, iterations completed, final returns, final goal
   distance, success rate, wall-clock and commit.
@@ -41,7 +42,6 @@ import argparse
 import dataclasses
 import hashlib
 import json
-import math
 import multiprocessing
 import multiprocessing.connection
 import os
@@ -55,6 +55,7 @@ import fitjax
 from fitjax import cli, envs, runs
 from fitjax.algorithms import evaluation
 from fitjax.algorithms.config import RunConfig, config_from_dict, setting_paths
+from fitjax.analysis import statistics, table1
 from fitjax.runs import (
     CHECKPOINT_DIR,
     CONFIG_FILE,
@@ -67,20 +68,12 @@ from fitjax.runs import (
 from fitjax.runs.plotting import robust_lower_limit
 from fitjax.supervisor.presets import PRESETS
 
-PAPER_TABLE1 = {  # (learner, supervisor, PETS) final training returns after 100 iterations
-    ("reacher", "linear"): (-34.70, -45.20, -44.08),
-    ("reacher", "mlp"): (-31.67, -49.21, -44.08),
-    ("pusher", "linear"): (-77.33, -98.63, -59.41),
-    ("pusher", "mlp"): (-70.48, -61.72, -59.41),
-}
-WITHIN = 0.16  # the paper's claim: FIT's learner within 16% of PETS
-LATE_EVALUATIONS = 3  # the companion table: mean of the last 3 supervisor evaluations
 COMPACT_FILES = ("metrics.jsonl", "config.json", "versions.json", "summary.json", "evaluation.json", "regret.json")
 BASELINES_FILE = "baselines.json"
 DISTANCE_SUFFIX = "_final_distance"
-# The learner is evaluated on 5 goals, MPC (supervisor, PETS) on the first 3 of them: the table,
-# the ratio, the claim and the figures score the learner on those same 3 goals (its metrics rows
-# get this who-name in :func:`load_cell`); its 5-goal mean is shown beside.
+# The learning curves evaluate the learner on 5 goals and MPC (supervisor, PETS) on the first 3:
+# the figures draw the learner on those same 3 goals (its metrics rows get this who-name in
+# :func:`load_cell`).
 SAME_GOALS = "learner_same_goals"
 
 
@@ -151,10 +144,16 @@ class Job:
         ]
 
     def train_config(
-        self, preset: str, iterations: int, extra: Iterable[str] = (), saved: RunConfig | None = None
+        self,
+        preset: str,
+        iterations: int,
+        extra: Iterable[str] = (),
+        saved: RunConfig | None = None,
+        final_episodes: int = 0,
     ) -> RunConfig:
         """The configuration the job trains: ``train.py``'s flags for the task, algo, learner,
-        preset and iterations, then ``extra`` (settings only), over ``saved`` when resuming."""
+        preset, iterations and final evaluation episodes, then ``extra`` (settings only), over
+        ``saved`` when resuming."""
         extra = list(extra)
         parser = cli.build_parser()
         own = vars(parser.parse_args(extra))
@@ -164,6 +163,8 @@ class Job:
             flags = ", ".join("--" + d.replace("_", "-") for d in run_flags)
             raise ValueError(f"after --: {flags}: the study sets these; pass settings only (RunConfig flags, --set)")
         argv = ["--env", self.task, "--algo", self.algo, "--preset", preset, "--iterations", str(iterations)]
+        if final_episodes:
+            argv += ["--final-eval-episodes", str(final_episodes)]
         if self.algo == "fit":
             argv += ["--learner", self.learner]
         config = cli.config_from_args(parser.parse_args(argv + extra), saved)
@@ -303,210 +304,13 @@ def collect(run_dir: str, dest: str) -> list[str]:
 
 
 # ------------------------------------------------------------------------ rendering
-def _mean_std(values: list[float]) -> tuple[float, float] | None:
-    values = [v for v in values if v is not None and math.isfinite(v)]
-    if not values:
-        return None
-    m = sum(values) / len(values)
-    return m, math.sqrt(sum((v - m) ** 2 for v in values) / len(values))
-
-
-def _fmt(ms: tuple[float, float] | None, n: int | None = None) -> str:
-    if ms is None:
-        return "—"
-    return f"{ms[0]:.1f} ± {ms[1]:.1f}" + (f" ({n})" if n is not None else "")
-
-
-def _final(cell: dict, who: str, field: str = "return_mean") -> float | None:
-    if who == SAME_GOALS:  # derived from the metrics, not in summary.json
-        last = [r for r in cell["metrics"] if r.get("iteration") == cell["summary"].get("iterations")]
-        return last[-1].get(f"{SAME_GOALS}_return") if last and field == "return_mean" else None
-    r = cell["summary"].get("final", {}).get(who)
-    if not r or r.get("iteration") != cell["summary"].get("iterations"):
-        return None  # only the evaluation after the last iteration counts as final
-    return r.get(field)
-
-
-def _evaluation_iterations(cell: dict) -> list[int]:
-    """The iterations at which the cell's supervisor (FIT) or controller (PETS) was evaluated."""
-    key = "pets_return" if cell["config"]["algo"] == "pets" else "supervisor_return"
-    return [r["iteration"] for r in cell["metrics"] if r.get(key) is not None]
-
-
-def _late(cell: dict, who: str, evaluations: int = LATE_EVALUATIONS) -> float | None:
-    """The mean return of ``who`` over the cell's last ``evaluations`` supervisor evaluations
-    (iterations 80, 90, 100 of a 100-iteration cell): the same iterations for the learner,
-    supervisor and PETS, steadier than the last evaluation alone."""
-    at = _evaluation_iterations(cell)[-evaluations:]
-    if len(at) < evaluations or at[-1] != cell["summary"].get("iterations"):
-        return None
-    by_iteration = {r["iteration"]: r.get(f"{who}_return") for r in cell["metrics"]}
-    values = [by_iteration.get(i) for i in at]
-    if any(v is None or not math.isfinite(v) for v in values):
-        return None
-    return sum(values) / len(values)
-
-
-def table_rows(cells: list[dict]) -> list[dict]:
-    """One row per (version, task, learner) with the final values over finished seeds."""
-    finished = [c for c in cells if c["summary"].get("finished")]
-    rows = []
-    for version in sorted({c["version"] for c in finished}):
-        group = [c for c in finished if c["version"] == version]
-        tasks = sorted({c["config"]["env"] for c in group}, key=lambda t: (t != "reacher", t))
-        for task in tasks:
-            pets = [c for c in group if c["config"]["env"] == task and c["config"]["algo"] == "pets"]
-            learners = sorted(
-                {
-                    c["config"]["learner"]["kind"]
-                    for c in group
-                    if c["config"]["env"] == task and c["config"]["algo"] == "fit"
-                }
-            )
-            for learner in learners or ([None] if pets else []):
-                fit = [
-                    c
-                    for c in group
-                    if c["config"]["env"] == task
-                    and c["config"]["algo"] == "fit"
-                    and c["config"]["learner"]["kind"] == learner
-                ]
-                row = {
-                    "version": version,
-                    "task": task,
-                    "learner": learner,
-                    "section": (group[0]["config"]["preset"], group[0]["config"]["iterations"], group[0]["algorithm"]),
-                    "preset": group[0]["config"]["preset"],
-                    "iterations": group[0]["config"]["iterations"],
-                    "commits": sorted({c["commit"][:8] for c in fit + pets}),
-                    "fit_seeds": sorted(c["seed"] for c in fit),
-                    "pets_seeds": sorted(c["seed"] for c in pets),
-                    "learner_return": _mean_std([_final(c, SAME_GOALS) for c in fit]),
-                    "learner_all_goals_return": _mean_std([_final(c, "learner") for c in fit]),
-                    "supervisor_return": _mean_std([_final(c, "supervisor") for c in fit]),
-                    "pets_return": _mean_std([_final(c, "pets") for c in pets]),
-                    "learner_distance": _mean_std([_final(c, "learner", "final_distance_mean") for c in fit]),
-                    "supervisor_distance": _mean_std([_final(c, "supervisor", "final_distance_mean") for c in fit]),
-                    "pets_distance": _mean_std([_final(c, "pets", "final_distance_mean") for c in pets]),
-                    "paper": PAPER_TABLE1.get((task, learner)),
-                }
-                # like with like: the ratio and the claim compare seeds both have (same goals)
-                matched = sorted(set(row["fit_seeds"]) & set(row["pets_seeds"]))
-                row["matched_seeds"] = matched
-                row["learner_matched"] = _mean_std([_final(c, SAME_GOALS) for c in fit if c["seed"] in matched])
-                row["pets_matched"] = _mean_std([_final(c, "pets") for c in pets if c["seed"] in matched])
-                row["late"] = {
-                    "learner": _mean_std([_late(c, SAME_GOALS) for c in fit]),
-                    "supervisor": _mean_std([_late(c, "supervisor") for c in fit]),
-                    "pets": _mean_std([_late(c, "pets") for c in pets]),
-                    "learner_matched": _mean_std([_late(c, SAME_GOALS) for c in fit if c["seed"] in matched]),
-                    "pets_matched": _mean_std([_late(c, "pets") for c in pets if c["seed"] in matched]),
-                }
-                rows.append(row)
-    return rows
-
-
-def within_claim(learner: float, pets: float, within: float = WITHIN) -> bool:
-    """The paper's claim: the learner's return is at most ``within`` worse than PETS's."""
-    return learner >= pets - within * abs(pets)
-
-
-def _ratio_and_claim(row: dict, learner: tuple | None, pets: tuple | None) -> tuple[str, str]:
-    """Learner / PETS and the 16% claim as table text, over the row's matched seeds."""
-    if not (learner and pets):
-        return "—", "—"
-    partial = row["matched_seeds"] != row["fit_seeds"] or row["matched_seeds"] != row["pets_seeds"]
-    seeds = f" [seed{'s' * (len(row['matched_seeds']) > 1)} {','.join(map(str, row['matched_seeds']))}]"
-    suffix = seeds if partial else ""
-    claim = "holds" if within_claim(learner[0], pets[0]) else "does not hold"
-    return f"{learner[0] / pets[0]:.2f}{suffix}", claim + suffix
-
-
-def render_table(rows: list[dict], baselines: dict | None = None) -> str:
-    lines = [
-        "# Table 1: final returns after the last iteration",
-        "",
-        "Mean ± std over seeds (seeds finished in brackets) of the evaluation after the last "
-        "iteration (`fitjax.algorithms.evaluation`: the learner on 5 fixed episodes, the supervisor "
-        "and PETS's controller on the first 3 of them; *learner* is its mean on those same 3 "
-        "episodes, like for like, and *learner, 5 episodes* its mean on all 5). Ratio: learner / PETS (returns are "
-        "negative: < 1 means the learner is better), over the seeds that have both a FIT and a PETS cell "
-        "(named in brackets when not all of them: same seed, same goals). Within 16%: the learner's return is at "
-        "most 16% worse than PETS's (the paper's claim). Final distance: to the goal at the end of "
-        "an episode (Pusher: the object's; the learner's over its 5 episodes).",
-        "",
-    ]
-    zero = [
-        f"{task} {baselines[task]:.1f} (final distance {baselines[task + DISTANCE_SUFFIX]:.3f} m)"
-        for task in sorted(baselines or {})
-        if not task.endswith(DISTANCE_SUFFIX) and task + DISTANCE_SUFFIX in baselines
-    ]
-    if zero:
-        lines += [f"Doing nothing (zero action) on the same episodes: {'; '.join(zero)}.", ""]
-    for section in sorted(dict.fromkeys(r["section"] for r in rows)):
-        vrows = sorted(
-            (r for r in rows if r["section"] == section),
-            key=lambda r: (r["task"] != "reacher", r["task"], r["learner"] or "", r["version"]),
-        )  # the paper's order: Reacher first
-        commits = sorted({c for r in vrows for c in r["commits"]})
-        lines += [
-            f"## Preset `{section[0]}`, {section[1]} iterations, algorithm version "
-            f"{section[2]} (commits {', '.join(commits)})",
-            "",
-            "Rows of one task and learner with different configurations are never "
-            "averaged together: each configuration (column *config*) is its own row.",
-            "",
-            "| task | learner | config | paper: learner / supervisor / PETS | ours: learner | "
-            "ours: supervisor | ours: PETS | learner / PETS (paper) | within 16% (paper) | "
-            "ours: learner, 5 episodes | final distance m: learner / supervisor / PETS |",
-            "|---|---|---|---|---:|---:|---:|---:|---|---:|---|",
-        ]
-        for r in vrows:
-            paper = r["paper"]
-            paper_txt = " / ".join(f"{v:.2f}" for v in paper) if paper else "—"
-            ratio, claim = _ratio_and_claim(r, r["learner_matched"], r["pets_matched"])
-            if paper:
-                ratio += f" ({paper[0] / paper[2]:.2f})"
-                claim += f" ({'holds' if within_claim(paper[0], paper[2]) else 'does not hold'})"
-            distances = (r["learner_distance"], r["supervisor_distance"], r["pets_distance"])
-            dist = " / ".join(f"{d[0]:.3f}" if d else "—" for d in distances)
-            lines.append(
-                f"| {r['task']} | {r['learner'] or '—'} | {r['version']} | {paper_txt} | "
-                f"{_fmt(r['learner_return'], len(r['fit_seeds']))} | "
-                f"{_fmt(r['supervisor_return'], len(r['fit_seeds']))} | "
-                f"{_fmt(r['pets_return'], len(r['pets_seeds']))} | {ratio} | {claim} | "
-                f"{_fmt(r['learner_all_goals_return'], len(r['fit_seeds']))} | {dist} |"
-            )
-        lines += [
-            "",
-            f"The same cells, each cell's mean over its last {LATE_EVALUATIONS} supervisor evaluations "
-            "(a 100-iteration cell evaluated every 10: iterations 80, 90, 100; the same iterations "
-            "for learner, supervisor and PETS; a single 3-episode evaluation is noisy), then mean ± std "
-            "over seeds:",
-            "",
-            "| task | learner | config | ours: learner | ours: supervisor | ours: PETS | learner / PETS | within 16% |",
-            "|---|---|---|---:|---:|---:|---:|---|",
-        ]
-        for r in vrows:
-            late = r["late"]
-            ratio, claim = _ratio_and_claim(r, late["learner_matched"], late["pets_matched"])
-            lines.append(
-                f"| {r['task']} | {r['learner'] or '—'} | {r['version']} | "
-                f"{_fmt(late['learner'], len(r['fit_seeds']))} | {_fmt(late['supervisor'], len(r['fit_seeds']))} | "
-                f"{_fmt(late['pets'], len(r['pets_seeds']))} | {ratio} | {claim} |"
-            )
-        lines.append("")
-    if not rows:
-        lines.append("No cell has finished yet.")
-    return "\n".join(lines) + "\n"
-
-
 def study_summary(cells: list[dict]) -> list[dict]:
-    """Every cell: seed, iterations, final returns / distances / success, the late-run mean
-    returns (:func:`_late`), wall-clock, commit."""
+    """Every cell: seed, iterations, final evaluations (returns, distances, success, episodes),
+    wall-clock, commit and its regret's growth verdict."""
     out = []
     for c in sorted(cells, key=lambda c: c["name"]):
         s = c["summary"]
+        growth = (c["regret"] or {}).get("growth") or _growth(c["regret"])
         out.append(
             {
                 "cell": c["name"],
@@ -520,22 +324,35 @@ def study_summary(cells: list[dict]) -> list[dict]:
                 "iterations_completed": s.get("iterations_completed"),
                 "finished": s.get("finished"),
                 "final": s.get("final"),
-                f"final_{SAME_GOALS}_return": _final(c, SAME_GOALS) if c["config"]["algo"] == "fit" else None,
-                f"late_returns_last_{LATE_EVALUATIONS}_evaluations": {
-                    who: _late(c, who)
-                    for who in (("pets",) if c["config"]["algo"] == "pets" else ("learner", SAME_GOALS, "supervisor"))
-                },
+                f"final_{SAME_GOALS}_return": _final_same_goals(c),
                 "train_seconds": s.get("train_seconds"),
                 "commit": c["commit"],
                 "regret_final": c["regret"]["regret"][-1] if c["regret"] else None,
-                "regret_growth_exponent": c["regret"]["growth_exponent"] if c["regret"] else None,
+                "regret_growth": growth.get("verdict"),
             }
         )
     return out
 
 
+def _final_same_goals(cell: dict) -> float | None:
+    """A FIT cell's final learner return on the goals of the curves' MPC evaluations."""
+    last = [r for r in cell["metrics"] if r.get("iteration") == cell["summary"].get("iterations")]
+    return last[-1].get(f"{SAME_GOALS}_return") if last and cell["config"]["algo"] == "fit" else None
+
+
+def _growth(regret: dict | None) -> dict:
+    """The growth verdict of a regret.json written before it carried one."""
+    if not regret:
+        return {}
+    try:
+        return statistics.growth_verdict(regret["regret"], regret["n"]).as_dict()
+    except (KeyError, ValueError):
+        return {}
+
+
 def _curve(cells: list[dict], key: str):
-    """Iterations and the mean / min / max over cells of a metric (only where all have it)."""
+    """Iterations, the mean over cells of a metric and its 95% bootstrap interval over cells
+    (only where all have it)."""
     import numpy as np
 
     per = [{r["iteration"]: r[key] for r in c["metrics"] if r.get(key) is not None} for c in cells]
@@ -543,7 +360,15 @@ def _curve(cells: list[dict], key: str):
     if not common:
         return None
     vals = np.asarray([[p[i] for i in common] for p in per], np.float64)
-    return np.asarray(common), vals.mean(0), vals.min(0), vals.max(0)
+    return (np.asarray(common), *_band(vals))
+
+
+def _band(vals):
+    """The mean over rows of ``[cells, points]`` and its 95% bootstrap interval at each point."""
+    import numpy as np
+
+    bands = [statistics.mean_interval(vals[:, j], reps=2000) for j in range(vals.shape[1])]
+    return vals.mean(0), np.array([b.low for b in bands]), np.array([b.high for b in bands])
 
 
 def _draw_curves(ax, cells: list[dict], task: str, learner: str, baseline: float | None) -> None:
@@ -573,7 +398,7 @@ def _draw_curves(ax, cells: list[dict], task: str, learner: str, baseline: float
             label=f"{label} ({len(group)} seed{'s' * (len(group) != 1)})",
         )
         ax.fill_between(x, lo, hi, color=color, alpha=0.2)
-    paper = PAPER_TABLE1.get((task, learner))
+    paper = table1.PAPER_TABLE1.get((task, learner))
     if paper:
         for value, color in zip(paper, ("C0", "C1", "C2")):
             ax.plot([100], [value], marker="*", ms=11, color=color, ls="none", mec="k", mew=0.5)
@@ -586,7 +411,7 @@ def _draw_curves(ax, cells: list[dict], task: str, learner: str, baseline: float
     floor = robust_lower_limit(shown)  # an early blow-up (-3500) would flatten every curve
     if floor is not None:
         hidden = int(sum(bool(y < floor) for y in shown))
-        top = max(max(shown), *(PAPER_TABLE1.get((task, learner)) or ()))
+        top = max(max(shown), *(table1.PAPER_TABLE1.get((task, learner)) or ()))
         ax.set_ylim(floor, top + 0.05 * (top - floor))
         ax.set_ylabel(f"return (mean; {hidden} point{'s' * (hidden != 1)} below {floor:.0f} not shown)")
     ax.grid(alpha=0.3)
@@ -614,14 +439,13 @@ def _draw_regret(ax, cells: list[dict], task: str) -> None:
     n = np.asarray(fit[0]["regret"]["n"])
     same = [c for c in fit if c["regret"]["n"] == list(n)]
     vals = np.asarray([c["regret"]["regret"] for c in same])
-    exps = [c["regret"]["growth_exponent"] for c in same]
-    ax.plot(
-        n,
-        vals.mean(0),
-        label=f"mean of {len(same)} seed{'s' * (len(same) != 1)} "
-        f"(growth exponent{'s' * (len(exps) != 1)} {', '.join(f'{e:.2f}' for e in exps)})",
-    )
-    ax.fill_between(n, vals.min(0), vals.max(0), alpha=0.2)
+    try:
+        verdict = statistics.growth_verdict(vals, n).verdict
+    except ValueError:
+        verdict = "inconclusive"
+    ax.plot(n, vals.mean(0), label=f"mean of {len(same)} seed{'s' * (len(same) != 1)} (growth: {verdict})")
+    _, lo, hi = _band(vals)
+    ax.fill_between(n, lo, hi, alpha=0.2)
     ax.plot(n, vals.mean(0)[-1] * n / n[-1], ":", color="gray", label="linear reference")
     ax.legend(fontsize=7)
 
@@ -710,11 +534,11 @@ def render(out_dir: str, tasks: Iterable[str], seeds: Iterable[int]) -> dict:
             cell = load_cell(folder)
             if cell is not None:
                 cells.append(cell)
-    rows = table_rows(cells)
+    rows = table1.table_rows(cells)
     os.makedirs(out_dir, exist_ok=True)
     baselines = zero_action_baselines(out_dir, [t for t in tasks if t in ("reacher", "pusher")] or list(tasks), seeds)
     with open(os.path.join(out_dir, "table1.md"), "w") as f:
-        f.write(render_table(rows, baselines))
+        f.write(table1.render_table(rows, cells, baselines))
     with open(os.path.join(out_dir, "summary.json"), "w") as f:
         json.dump(study_summary(cells), f, indent=2)
     render_figures(cells, out_dir, baselines)
@@ -826,7 +650,9 @@ def run_cells(cells: list[Cell], args, extra: list[str], target: Callable = run_
             job = queue.pop(0)
             started += 1
             try:
-                config = job.train_config(args.preset, args.iterations, extra, _saved_config(job, args.runs_dir))
+                config = job.train_config(
+                    args.preset, args.iterations, extra, _saved_config(job, args.runs_dir), args.final_episodes
+                )
             except (ValueError, RunFolderError) as err:
                 failures += 1
                 print(f"[study] {job.name}: FAILED before starting ({err})", flush=True)
@@ -903,7 +729,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     t.add_argument("--tasks", nargs="+", default=["reacher", "pusher"], choices=envs.names())
     t.add_argument("--learners", nargs="+", default=["linear", "mlp"], choices=["linear", "mlp"])
-    t.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    t.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
+    t.add_argument(
+        "--final-episodes",
+        type=int,
+        default=20,
+        help="goals of every cell's final evaluation, learner, supervisor and PETS alike (default: %(default)s)",
+    )
     t.add_argument("--preset", default="cpu", choices=list(PRESETS))
     t.add_argument("--iterations", type=int, default=100)
     t.add_argument(
@@ -943,9 +775,11 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     extra = [a for a in args.extra if a != "--"]
     per_job = args.seeds_per_job
-    if args.iterations < 1 or args.jobs < 1 or args.regret_states < 0 or (per_job is not None and per_job < 1):
+    bad = args.iterations < 1 or args.jobs < 1 or args.regret_states < 0 or args.final_episodes < 0
+    if bad or (per_job is not None and per_job < 1):
         print(
-            "study: error: --iterations, --jobs and --seeds-per-job must be >= 1, --regret-states >= 0",
+            "study: error: --iterations, --jobs and --seeds-per-job must be >= 1, --regret-states and "
+            "--final-episodes >= 0",
             file=sys.stderr,
         )
         return 2
@@ -956,7 +790,9 @@ def main(argv=None) -> int:
         cells = make_cells(args.tasks, args.learners, args.seeds, pets=not args.no_pets)
         try:  # the settings after -- are checked before any job starts
             for task, algo, learner in dict.fromkeys((c.task, c.algo, c.learner) for c in cells):
-                Job(task, algo, learner, (0,)).train_config(args.preset, args.iterations, extra)
+                Job(task, algo, learner, (0,)).train_config(
+                    args.preset, args.iterations, extra, None, args.final_episodes
+                )
         except ValueError as err:
             print(f"study: error: {err}", file=sys.stderr)
             return 2

@@ -55,6 +55,9 @@ class RunConfig:
     eval_episodes: int = 5
     eval_supervisor_every: int = 10
     eval_supervisor_episodes: int = 3
+    # The final measure: after the last iteration, learner and supervisor (PETS: controller) on
+    # the first ``final_eval_episodes`` episodes instead (0 = the schedule's counts).
+    final_eval_episodes: int = 0
     # Devices the supervisor's labels are split over (the first N of jax.devices(); 1 = no
     # split). The labels equal one device's (docs/multi-device.md); checked against the
     # devices JAX sees when the supervisor is built.
@@ -92,7 +95,7 @@ class RunConfig:
             problems.append(f"label_devices must be >= 1, got {self.label_devices}")
         elif self.label_devices > 1 and self.algo != "fit":
             problems.append("label_devices applies to FIT only (PETS labels no states)")
-        for name in ("eval_every", "eval_supervisor_every"):
+        for name in ("eval_every", "eval_supervisor_every", "final_eval_episodes"):
             if getattr(self, name) < 0:
                 problems.append(f"{name} must be >= 0, got {getattr(self, name)}")
         for name, every in (

@@ -5,7 +5,10 @@ A run draws its evaluation episodes once, from a key of its own (``evaluation_ke
 run's seed key), so the learner after every iteration, the supervisor's controller and a PETS
 run with the same seed are all scored on the same goals / initial states. The learner is rolled
 out on the first ``eval_episodes`` of them, a controller on the first
-``eval_supervisor_episodes``: both are prefixes of one sequence of reset keys.
+``eval_supervisor_episodes``; with ``final_eval_episodes`` set, the evaluation after the last
+iteration scores learner and controller alike on the first ``final_eval_episodes`` (the final
+measure: more goals than the learning curves need). All are prefixes of one sequence of reset
+keys.
 
 An :class:`Evaluation` is a pure function of an algorithm's state plus its schedule; the driver
 (:func:`fitjax.runs.train`) calls it after the iterations where it is due. Its randomness
@@ -40,15 +43,25 @@ DEFAULT_SUCCESS_RADIUS = 0.05  # metres
 @dataclasses.dataclass(frozen=True)
 class Evaluation:
     """``evaluate(state) -> metrics`` of one policy, due after iterations ``every, 2*every, ...``
-    and the last (``is_due``)."""
+    and the last (``is_due``); ``final`` True: after the last iteration only, False: on the
+    schedule but not after the last (a final evaluation of its own replaces it there)."""
 
     who: str  # "learner" | "supervisor" | "pets": the metrics' prefix
     every: int
     episodes: int
     evaluate: Callable[[Any], dict]
+    final: bool | None = None
+
+    @property
+    def name(self) -> str:
+        return f"{self.who} final evaluation" if self.final else f"{self.who} evaluation"
 
     def is_due(self, iteration: int, last: int) -> bool:
-        return bool(self.every) and (iteration % self.every == 0 or iteration == last)
+        if not self.every:
+            return False
+        if iteration == last:
+            return self.final is not False
+        return not self.final and iteration % self.every == 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -120,30 +133,47 @@ def _keys(state) -> tuple[jax.Array, jax.Array]:
     return state.eval_key, jax.random.fold_in(state.eval_key, state.iteration)
 
 
-def learner_evaluation(config, env, learner, who: str = "learner") -> Evaluation | None:
-    """The learner (``state.learner.params``) on the run's first ``eval_episodes`` episodes."""
-    if not config.eval_every:
-        return None
+def _scheduled(config, who: str, every: int, episodes: int, evaluate_on) -> tuple[Evaluation, ...]:
+    """``who``'s evaluations: on the schedule with ``episodes``, and after the last iteration
+    with ``config.final_eval_episodes`` where set (``evaluate_on(n)``: the function for ``n``)."""
+    if not every:
+        return ()
+    final = getattr(config, "final_eval_episodes", 0)
+    if not final or final == episodes:
+        return (Evaluation(who, every, episodes, evaluate_on(episodes)),)
+    return (
+        Evaluation(who, every, episodes, evaluate_on(episodes), final=False),
+        Evaluation(who, every, final, evaluate_on(final), final=True),
+    )
 
-    def evaluate(state) -> dict:
-        run_key, key = _keys(state)
-        resets = reset_keys(run_key, config.eval_episodes)
-        traj = policy_episodes(env, learner.act, state.learner.params, resets, jax.random.split(key)[0])
-        return summary(env, traj, who)
 
-    return Evaluation(who, config.eval_every, config.eval_episodes, evaluate)
+def learner_evaluations(config, env, learner, who: str = "learner") -> tuple[Evaluation, ...]:
+    """The learner (``state.learner.params``) on the run's first ``eval_episodes`` episodes
+    (``final_eval_episodes`` after the last iteration)."""
+
+    def evaluate_on(episodes: int):
+        def evaluate(state) -> dict:
+            run_key, key = _keys(state)
+            resets = reset_keys(run_key, episodes)
+            traj = policy_episodes(env, learner.act, state.learner.params, resets, jax.random.split(key)[0])
+            return summary(env, traj, who)
+
+        return evaluate
+
+    return _scheduled(config, who, config.eval_every, config.eval_episodes, evaluate_on)
 
 
-def supervisor_evaluation(config, env, supervisor, who: str = "supervisor") -> Evaluation | None:
+def supervisor_evaluations(config, env, supervisor, who: str = "supervisor") -> tuple[Evaluation, ...]:
     """The supervisor (``state.supervisor``) as a controller on the first
-    ``eval_supervisor_episodes`` episodes."""
-    if not config.eval_supervisor_every:
-        return None
+    ``eval_supervisor_episodes`` episodes (``final_eval_episodes`` after the last iteration)."""
 
-    def evaluate(state) -> dict:
-        run_key, key = _keys(state)
-        resets = reset_keys(run_key, config.eval_supervisor_episodes)
-        episode = lambda r, k: supervisor.episode(state.supervisor, r, k)
-        return summary(env, controller_episodes(episode, resets, jax.random.split(key)[1]), who)
+    def evaluate_on(episodes: int):
+        def evaluate(state) -> dict:
+            run_key, key = _keys(state)
+            resets = reset_keys(run_key, episodes)
+            episode = lambda r, k: supervisor.episode(state.supervisor, r, k)
+            return summary(env, controller_episodes(episode, resets, jax.random.split(key)[1]), who)
 
-    return Evaluation(who, config.eval_supervisor_every, config.eval_supervisor_episodes, evaluate)
+        return evaluate
+
+    return _scheduled(config, who, config.eval_supervisor_every, config.eval_supervisor_episodes, evaluate_on)

@@ -224,13 +224,13 @@ def make_fit(config: RunConfig, env, learner=None, supervisor=None) -> evaluatio
         return sup_state, {"supervisor_rollout_return": ret}
 
     evaluations = (
-        evaluation.learner_evaluation(config, env, learner, "learner"),
-        evaluation.supervisor_evaluation(config, env, sup, "supervisor"),
+        *evaluation.learner_evaluations(config, env, learner, "learner"),
+        *evaluation.supervisor_evaluations(config, env, sup, "supervisor"),
     )
     return evaluation.Algorithm(
         init=init,
         step=step,
-        evaluations=tuple(e for e in evaluations if e is not None),
+        evaluations=evaluations,
         learner=learner,
         supervisor=sup,
     )

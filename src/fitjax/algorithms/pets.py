@@ -67,7 +67,5 @@ def make_pets(config: RunConfig, env, supervisor=None) -> evaluation.Algorithm:
         }
         return new_state, metrics
 
-    evaluations = (evaluation.supervisor_evaluation(config, env, sup, "pets"),)
-    return evaluation.Algorithm(
-        init=init, step=step, evaluations=tuple(e for e in evaluations if e is not None), supervisor=sup
-    )
+    evaluations = evaluation.supervisor_evaluations(config, env, sup, "pets")
+    return evaluation.Algorithm(init=init, step=step, evaluations=evaluations, supervisor=sup)

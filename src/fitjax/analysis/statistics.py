@@ -45,19 +45,20 @@ def sample_std(x) -> float:
     return float(np.std(x, ddof=1)) if x.size > 1 else float("nan")
 
 
-def iqm(x) -> float:
+def iqm(x, axis: int | None = None):
     """The interquartile mean: the mean of the middle 50% of the values (25% trimmed each side,
     fractional weights at the cut points, as rliable's and ``scipy.stats.trim_mean``'s convention
-    on whole counts)."""
-    x = np.sort(np.asarray(x, np.float64).ravel())
-    n = x.size
-    if n == 0:
-        return float("nan")
+    on whole counts). ``axis``: one IQM per slice along it (an array), else of all values."""
+    if axis is None:
+        x = np.asarray(x, np.float64).ravel()
+        return float(iqm(x[None], axis=-1)[0]) if x.size else float("nan")
+    x = np.sort(np.moveaxis(np.asarray(x, np.float64), axis, -1), axis=-1)
+    n = x.shape[-1]
     # weight of each order statistic in the [n/4, 3n/4] window (fractional at the edges)
     lo, hi = 0.25 * n, 0.75 * n
     edges = np.arange(n + 1, dtype=np.float64)
     weights = np.clip(np.minimum(edges[1:], hi) - np.maximum(edges[:-1], lo), 0.0, None)
-    return float(np.sum(weights * x) / np.sum(weights))
+    return np.sum(weights * x, axis=-1) / np.sum(weights)
 
 
 def growth_ratio(p: float) -> float:

@@ -36,8 +36,9 @@ Callback = Callable[[int, list[dict[str, Any]]], None]
 # A finisher gets a finished run's folder and configuration (the regret analysis, say).
 Finisher = Callable[[str, RunConfig], None]
 # Settings a resume may change: the run's length (an extension) and the devices its labels are
-# split over (the labels are the same on any number, docs/multi-device.md).
-RESUMABLE_CHANGES = ("iterations", "label_devices")
+# split over (the labels are the same on any number, docs/multi-device.md), and the episodes of
+# the final evaluation (it trains nothing).
+RESUMABLE_CHANGES = ("iterations", "label_devices", "final_eval_episodes")
 SHOWN = ("collection_return", "learner_return", "supervisor_return", "pets_return")
 
 
@@ -183,7 +184,7 @@ class _Program:
         key = jax.ShapeDtypeStruct((self.num_seeds, 2) if self.batched else (2,), jnp.uint32)
         due = [(e, fn) for e, fn in self._evaluations if any(e.is_due(i, last) for i in range(start + 1, stop + 1))]
         jobs = [("init", self._init, key), ("step", self._step, like)]
-        jobs += [(f"{e.who} evaluation", fn, like) for e, fn in due]
+        jobs += [(e.name, fn, like) for e, fn in due]
         self._seconds: dict[str, float] = {}
         self._order = [name for name, _, _ in jobs]
         t_start = time.perf_counter()
@@ -201,9 +202,7 @@ class _Program:
         futures = {name: self._pool.submit(build, name, fn, args) for name, fn, args in jobs}
         self.init = lambda keys: _placed(futures["init"].result(), keys)
         self.step = lambda state: _placed(futures["step"].result(), state)
-        self.evaluations = [
-            (e, lambda state, f=futures[f"{e.who} evaluation"]: _placed(f.result(), state)) for e, _ in due
-        ]
+        self.evaluations = [(e, lambda state, f=futures[e.name]: _placed(f.result(), state)) for e, _ in due]
         self._futures = futures
 
     def mark_started(self) -> None:

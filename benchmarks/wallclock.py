@@ -1,12 +1,22 @@
 """Return against training wall-clock: FIT's learner vs PETS, from finished run folders.
 
     python benchmarks/wallclock.py --pairs benchmarks/results/table1_3_seeds --out benchmarks/results/table1_wallclock
+    python benchmarks/wallclock.py --two-stage DIR --out DIR   # PETS, then distillation, against FIT
 
 ``--pairs DIR`` compares every finished FIT cell of a Table 1 folder (``fitjax.study``) with the
 PETS cell of its task and seed (``--pets-from DIR``: the PETS cells of another folder, for a FIT
 variant's cells) and writes ``pairs.md`` and ``pairs.json``; ``--fit RUN ... --pets RUN ...``
 compares chosen runs (several of one kind: their mean over the evaluations they share) and
 writes ``wallclock.png`` and ``wallclock.json``.
+
+``--two-stage DIR`` weighs the alternative a user would pick for a cheap policy: PETS trained
+to the end, then its final controller distilled into the learner (``train.py --supervisor-from``,
+a cell named ``<task>-fit-<learner>-s<seed>-distil``), against FIT's cell of the same task, learner
+and seed. The target is PETS's final return; a learner reaches "within x%" at the first
+evaluation from which ``CONSECUTIVE`` evaluations in a row are at or above it (a sustained
+crossing, not a lucky one), and the two-stage time is PETS's whole training plus the
+distillation's time to that crossing. Both learners must be evaluated at the same frequency.
+Writes ``two_stage.md`` and ``two_stage.json``.
 
 Each run's wall-clock is the cumulative ``seconds`` of its ``metrics.jsonl`` (compile time
 excluded). By default the periodic MPC evaluations are taken out, since they are measurement,
@@ -42,6 +52,8 @@ import numpy as np
 from fitjax.runs import read_metrics, return_on_first_episodes
 
 TOLERANCES = (0.05, 0.16)
+CONSECUTIVE = 2  # evaluations in a row at or above a target: a sustained crossing
+DISTIL = "distil"  # the cell-name variant of a distillation run
 
 
 EVALUATION_KEYS = ("supervisor_return", "pets_return")  # the MPC evaluations inside a step
@@ -115,6 +127,123 @@ def time_to(c: dict, target: float, at: str = "seconds") -> float | None:
     above ``target``; None if there is none."""
     hit = np.nonzero(np.asarray(c["return"]) >= target)[0]
     return float(np.asarray(c[at])[hit[0]]) if hit.size else None
+
+
+def sustained_time_to(c: dict, level: float, consecutive: int = CONSECUTIVE, at: str = "seconds") -> float | None:
+    """The seconds (or iteration) of the first evaluation from which ``consecutive`` evaluations
+    in a row are at or above ``level``; None if there is no such run of evaluations."""
+    above = np.asarray(c["return"]) >= level
+    for i in range(len(above) - consecutive + 1):
+        if above[i : i + consecutive].all():
+            return float(np.asarray(c[at])[i])
+    return None
+
+
+def two_stage(pets_run: str, distil_run: str, fit_run: str, with_evaluation: bool = False) -> dict:
+    """PETS's training plus the distillation of its final controller against FIT, to a learner
+    within each of :data:`TOLERANCES` of PETS's final return (module docstring)."""
+    episodes = min(evaluation_episodes(pets_run, "pets"), evaluation_episodes(fit_run, "learner"))
+    pets = mean_curve([pets_run], "pets_return", with_evaluation)
+    final_row = [r for r in read_metrics(pets_run) if r.get("pets_return") is not None][-1]
+    target = return_on_first_episodes(final_row, "pets", episodes)
+    if target is None:
+        raise ValueError(f"{pets_run!r}: its final evaluation has fewer than {episodes} episodes")
+    learners = {
+        name: mean_curve([run], "learner_return", with_evaluation, episodes)
+        for name, run in (("distil", distil_run), ("fit", fit_run))
+    }
+    every = {name: evaluated_every(c["iterations"]) for name, c in learners.items()}
+    if every["distil"] != every["fit"]:
+        raise ValueError(
+            f"the learners are evaluated every {every['distil']} (distillation) and {every['fit']} (FIT) "
+            "iterations: time to a sustained crossing needs the same frequency"
+        )
+    pets_seconds = float(pets["seconds"][-1])
+    within = {}
+    for tol in TOLERANCES:
+        level = target - tol * abs(target)
+        distil = sustained_time_to(learners["distil"], level)
+        fit = sustained_time_to(learners["fit"], level)
+        two = pets_seconds + distil if distil is not None else None
+        within[f"{tol:g}"] = {
+            "return": level,
+            "distil_seconds": distil,
+            "two_stage_seconds": two,
+            "fit_seconds": fit,
+            "fit_over_two_stage": (fit / two) if fit is not None and two else None,
+            "distil_iterations": sustained_time_to(learners["distil"], level, at="iterations"),
+            "fit_iterations": sustained_time_to(learners["fit"], level, at="iterations"),
+        }
+    return {
+        "pets_run": os.path.relpath(pets_run),
+        "distil_run": os.path.relpath(distil_run),
+        "fit_run": os.path.relpath(fit_run),
+        "evaluation_episodes": episodes,
+        "evaluated_every": every["fit"],
+        "target_return": target,
+        "pets_training_seconds": pets_seconds,
+        "distil_final_return": float(learners["distil"]["return"][-1]),
+        "fit_final_return": float(learners["fit"]["return"][-1]),
+        "within": within,
+    }
+
+
+def two_stage_pairs(results_dir: str, pets_dir: str | None = None, with_evaluation: bool = False) -> list[dict]:
+    """:func:`two_stage` of every task, learner and seed with a distillation cell, its FIT cell
+    and its PETS cell (from ``pets_dir`` when given)."""
+    cells = _cells(results_dir)
+    pets_cells = _cells(pets_dir) if pets_dir else cells
+    out = []
+    for (task, learner, seed, variant), distil in sorted(
+        cells.items(), key=lambda kv: (kv[0][0], kv[0][1] or "", kv[0][2])
+    ):
+        fit, pets = cells.get((task, learner, seed, "")), pets_cells.get((task, None, seed, ""))
+        if variant != DISTIL or learner is None or fit is None or pets is None:
+            continue
+        out.append({"task": task, "learner": learner, "seed": seed, **two_stage(pets, distil, fit, with_evaluation)})
+    return out
+
+
+def _minutes(seconds: float | None) -> str:
+    return "never" if seconds is None else f"{seconds / 60:.1f}"
+
+
+def two_stage_markdown(rows: list[dict], results_dir: str) -> str:
+    """The two-stage pairs as a markdown table, and which wins at each tolerance."""
+    lines = [
+        f"# PETS then distillation, against FIT, in `{results_dir}`",
+        "",
+        "Per task, learner and seed: minutes of training (MPC evaluations taken out) until the learner "
+        f"is within 5% / 16% of PETS's final return, read at a sustained crossing ({CONSECUTIVE} evaluations "
+        "in a row, both learners evaluated at the same frequency). Two-stage = PETS's whole training + the "
+        "distillation's time to the crossing (`benchmarks/wallclock.py`).",
+        "",
+        "| task | learner | seed | PETS final | PETS training min | within 5%: two-stage / FIT min | "
+        "within 16%: two-stage / FIT min | final learner: distilled / FIT |",
+        "|---|---|---:|---:|---:|---|---|---|",
+    ]
+    for r in rows:
+        w = r["within"]
+        lines.append(
+            f"| {r['task']} | {r['learner']} | {r['seed']} | {r['target_return']:.1f} | "
+            f"{r['pets_training_seconds'] / 60:.1f} | "
+            + " | ".join(
+                f"{_minutes(w[t]['two_stage_seconds'])} / {_minutes(w[t]['fit_seconds'])}" for t in ("0.05", "0.16")
+            )
+            + f" | {r['distil_final_return']:.1f} / {r['fit_final_return']:.1f} |"
+        )
+    if not rows:
+        lines.append("No task, learner and seed has a distillation, a FIT and a PETS cell yet.")
+    for tol in ("0.05", "0.16"):
+        both = [r["within"][tol] for r in rows]
+        if both:
+            fit_wins = sum(
+                w["fit_seconds"] is not None
+                and (w["two_stage_seconds"] is None or w["fit_seconds"] < w["two_stage_seconds"])
+                for w in both
+            )
+            lines += ["", f"Within {float(tol):.0%}: FIT is first in {fit_wins} of {len(both)} pairs."]
+    return "\n".join(lines) + "\n"
 
 
 def iteration_ratio_needed(fit_iterations: float | None, pets_iterations: float | None) -> float | None:
@@ -412,7 +541,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--pairs", metavar="TABLE1_DIR", help="every FIT / PETS pair of a Table 1 results folder (pairs.md, .json)"
     )
     p.add_argument(
-        "--pets-from", metavar="DIR", help="with --pairs: take the PETS cells from this folder (a FIT variant's pairs)"
+        "--two-stage",
+        metavar="DIR",
+        help="every distillation cell (<task>-fit-<learner>-s<seed>-distil) of a folder against FIT and PETS "
+        "(two_stage.md, .json)",
+    )
+    p.add_argument(
+        "--pets-from",
+        metavar="DIR",
+        help="with --pairs or --two-stage: take the PETS cells from this folder (a FIT variant's pairs)",
     )
     p.add_argument("--out", default=os.path.join("benchmarks", "results", "wallclock"))
     p.add_argument("--title", default="FIT learner vs PETS: return against training wall-clock")
@@ -426,13 +563,15 @@ def build_parser() -> argparse.ArgumentParser:
 def parse_args(argv=None) -> argparse.Namespace:
     p = build_parser()
     args = p.parse_args(argv)
-    if args.pairs:
+    if args.pairs and args.two_stage:
+        p.error("give one of --pairs and --two-stage")
+    if args.pairs or args.two_stage:
         if args.fit or args.pets:
-            p.error("--pairs takes no --fit / --pets")
+            p.error("--pairs and --two-stage take no --fit / --pets")
     elif not (args.fit and args.pets):
-        p.error("give --fit and --pets run folders, or --pairs TABLE1_DIR")
-    if args.pets_from and not args.pairs:
-        p.error("--pets-from goes with --pairs")
+        p.error("give --fit and --pets run folders, --pairs TABLE1_DIR or --two-stage DIR")
+    if args.pets_from and not (args.pairs or args.two_stage):
+        p.error("--pets-from goes with --pairs or --two-stage")
     return args
 
 
@@ -479,10 +618,12 @@ def write_comparison(args, result: dict) -> None:
 def main(argv=None) -> int:
     args = parse_args(argv)
     try:
-        for folder in (args.pairs, args.pets_from):
+        for folder in (args.pairs, args.two_stage, args.pets_from):
             if folder and not os.path.isdir(folder):
                 raise FileNotFoundError(f"{folder!r} is not a folder")
-        if args.pairs:
+        if args.two_stage:
+            result = two_stage_pairs(args.two_stage, args.pets_from, args.with_evaluation)
+        elif args.pairs:
             result = pairs(args.pairs, args.with_evaluation, args.pets_from)
         else:
             result = compare(args.fit, args.pets, args.with_evaluation)
@@ -490,7 +631,14 @@ def main(argv=None) -> int:
         print(f"wallclock: error: {err}", file=sys.stderr)
         return 2
     os.makedirs(args.out, exist_ok=True)
-    if args.pairs:
+    if args.two_stage:
+        with open(os.path.join(args.out, "two_stage.json"), "w") as f:
+            json.dump(result, f, indent=2)
+        text = two_stage_markdown(result, os.path.relpath(args.two_stage))
+        with open(os.path.join(args.out, "two_stage.md"), "w") as f:
+            f.write(text)
+        print(text)
+    elif args.pairs:
         write_pairs(args, result)
     else:
         write_comparison(args, result)

@@ -3,6 +3,7 @@
 columns and finite positive numbers. No timing assertions."""
 
 import csv
+import functools
 import json
 import math
 import os
@@ -211,21 +212,30 @@ def _evaluation(key, value):
     return {key: sum(episodes) / len(episodes), key.replace("_return", "_episode_returns"): episodes}
 
 
+def _run_folder(root, name, key, returns, seconds, every=1, finished=False):
+    """A run folder whose metrics evaluate ``key`` every ``every`` iterations."""
+    from fitjax import runs
+
+    d = root / name
+    d.mkdir()
+    runs.append_metrics(
+        str(d),
+        [
+            {"iteration": i + 1, "seconds": s, **_evaluation(key, r if (i + 1) % every == 0 else None)}
+            for i, (r, s) in enumerate(zip(returns, seconds))
+        ],
+    )
+    if finished:
+        (d / "summary.json").write_text(json.dumps({"finished": True}))
+    return str(d)
+
+
 def test_wallclock_time_to_target_from_run_folders(tmp_path):
     wallclock = _import_bench("wallclock")
     from fitjax import runs
 
     def run(name, key, returns, seconds, every=1):
-        d = tmp_path / name
-        d.mkdir()
-        runs.append_metrics(
-            str(d),
-            [
-                {"iteration": i + 1, "seconds": s, **_evaluation(key, r if (i + 1) % every == 0 else None)}
-                for i, (r, s) in enumerate(zip(returns, seconds))
-            ],
-        )
-        return str(d)
+        return _run_folder(tmp_path, name, key, returns, seconds, every)
 
     fit = [
         run("fit0", "learner_return", [-90, -60, -50, -45], [1, 1, 1, 1]),
@@ -402,3 +412,35 @@ def test_seeds_quick(tmp_path):
         assert math.isfinite(row[k]) and row[k] > 0, k
     assert len(row["load_start"]) == len(row["load_end"]) == 3
     assert "| cartpole | 2 |" in (tmp_path / "seeds.md").read_text()
+
+
+def test_two_stage_against_fit_reads_sustained_crossings(tmp_path):
+    """PETS (10 s an iteration, final -40) then distillation (1 s an iteration) against FIT: a
+    learner counts as within x% only from two evaluations in a row above the level."""
+    wallclock = _import_bench("wallclock")
+    run = functools.partial(_run_folder, tmp_path, finished=True)
+    run("reacher-pets-s0", "pets_return", [-80, -50, -45, -40], [10] * 4)
+    # distillation: one lucky evaluation at -41 (iteration 1), sustained from iteration 3
+    run("reacher-fit-linear-s0-distil", "learner_return", [-41, -60, -44, -42, -41], [1] * 5)
+    run("reacher-fit-linear-s0", "learner_return", [-90, -70, -46, -45, -43, -42], [2] * 6)
+    (row,) = wallclock.two_stage_pairs(str(tmp_path))
+    assert row["target_return"] == -40.0 and row["evaluation_episodes"] == 3 and row["pets_training_seconds"] == 40
+    w16, w5 = row["within"]["0.16"], row["within"]["0.05"]  # levels -46.4 and -42
+    assert w16["distil_seconds"] == 3.0 and w16["two_stage_seconds"] == 43.0  # not the lucky first one
+    assert w16["fit_seconds"] == 6.0 and w16["fit_over_two_stage"] == pytest.approx(6 / 43)
+    assert w5["distil_seconds"] == 4.0 and w5["fit_seconds"] is None  # FIT's -42 is one evaluation, at the end
+    assert wallclock.sustained_time_to({"return": [-1, 0, -1, 0, 0], "seconds": [1, 2, 3, 4, 5]}, 0) == 4.0
+    out = tmp_path / "out"
+    assert wallclock.main(["--two-stage", str(tmp_path), "--out", str(out)]) == 0
+    text = (out / "two_stage.md").read_text()
+    assert "| reacher | linear | 0 | -40.0 | 0.7 | 0.7 / never | 0.7 / 0.1 |" in text
+    assert "Within 16%: FIT is first in 1 of 1 pairs." in text and "Within 5%: FIT is first in 0 of 1 pairs." in text
+    # learners evaluated at different frequencies do not compare
+    other = tmp_path / "other"
+    other.mkdir()
+    run2 = functools.partial(_run_folder, other, finished=True)
+    run2("reacher-pets-s0", "pets_return", [-40], [1])
+    run2("reacher-fit-linear-s0-distil", "learner_return", [-40, -40], [1, 1], every=2)
+    run2("reacher-fit-linear-s0", "learner_return", [-40, -40], [1, 1])
+    with pytest.raises(ValueError, match="same frequency"):
+        wallclock.two_stage_pairs(str(other))

@@ -120,6 +120,7 @@ def test_resume_refuses_contradicting_flags_and_bad_folders(tmp_path, capsys):
     assert "config.json: not valid JSON" in err and "Traceback" not in err
 
 
+@pytest.mark.slow  # a whole MJX run three times; the driver's resume tests and the example task's CLI run cover it fast
 def test_an_mjx_run_resumes_exactly_and_writes_its_outputs(tmp_path, capsys):
     """Cartpole (MJX): a run stopped after 2 of 3 iterations and resumed equals the uninterrupted
     run, metric for metric; the folder holds what the README says."""

@@ -37,13 +37,23 @@ def test_the_example_task_builds_by_name_and_resets_to_random_goals():
 
 
 def test_cli_trains_resumes_and_extends_the_example_task(tmp_path, capsys):
+    """An MJX task of one's own from the CLI: trained, extended by a resume, and its folder holds
+    what the README says."""
     out = str(tmp_path / "run")
-    args = ["--env", TASK, "--preset", "smoke", "--env-option", "horizon=10", "--quiet", "--no-plot", "--out", out]
+    args = ["--env", TASK, "--preset", "smoke", "--env-option", "horizon=10", "--quiet", "--out", out]
     assert cli.main(args + ["--iterations", "2", "--checkpoint-every", "1"]) == 0
     assert cli.main(["--out", out, "--resume", "--iterations", "3", "--quiet", "--no-plot"]) == 0
     rows = runs.read_metrics(out)
     assert [r["iteration"] for r in rows] == [1, 2, 3] and rows[-1]["learner_final_distance"] is not None
     assert runs.read_run_config(out)["config"]["env"] == TASK
+    for name in ("config.json", "versions.json", "summary.json", "compile.json", "returns.png", "metrics.jsonl"):
+        assert os.path.exists(os.path.join(out, name)), name
+    with open(os.path.join(out, "summary.json")) as f:
+        summary = json.load(f)
+    assert summary["finished"] and summary["final"]["learner"]["iteration"] == 3
+    assert set(json.load(open(os.path.join(out, "compile.json")))) >= {"init", "step", "learner evaluation"}
+    with open(os.path.join(out, "versions.json")) as f:
+        assert [r["at_iteration"] for r in json.load(f)["resumed"]] == [2]
 
 
 def test_python_api_with_an_own_learner(tmp_path):
@@ -53,13 +63,14 @@ def test_python_api_with_an_own_learner(tmp_path):
     env = envs.make(TASK, horizon=10)
     learner = check_learner(QuadraticLearner(env.observation_size, env.action_low, env.action_high))
     cfg = make_config(env=TASK, preset="smoke", iterations=2, eval_supervisor_every=0)
-    algorithm = make_fit(cfg, env, learner=learner)
-    state, metrics = jax.jit(algorithm.step)(jax.jit(algorithm.init)(jax.random.PRNGKey(0)))
-    assert np.isfinite(float(metrics["learner/train_loss"])) and state.learner.params["W"].shape == (2, 27)
+    assert make_fit(cfg, env, learner=learner).learner is learner
     out = str(tmp_path / "s{seed}")
-    runs.train(cfg, out, seeds=[0, 1], learner=learner, progress=False, plot=False)
+    runs.train(cfg, out, seeds=[0, 1], learner=learner, progress=False, plot=False, checkpoint_every=2)
     with open(tmp_path / "s1" / "config.json") as f:
         assert json.load(f)["own_parts"] == {"learner": "quadratic_learner.QuadraticLearner"}
+    assert all(np.isfinite(r["learner/train_loss"]) for r in runs.read_metrics(str(tmp_path / "s1")))
+    _, _, state, iteration = runs.restore_run(str(tmp_path / "s1"), learner=learner)
+    assert iteration == 2 and state.learner.params["W"].shape == (2, 27)  # the own learner's parameters
     assert cli.main(["--out", str(tmp_path / "s1"), "--resume", "--iterations", "3", "--quiet"]) == 2  # needs it
 
 

@@ -58,6 +58,49 @@ def test_table1_rows_are_the_committed_table():
         assert paper.replace("−", "-") == paper_cell, (task, learner)
 
 
+def _committed_table1() -> tuple[dict, dict, dict]:
+    """The committed 3-seed table's rows: (task, learner) -> columns, claims, regret cells."""
+    with open(os.path.join(RESULTS, "table1_3_seeds", "table1.md"), encoding="utf-8") as f:
+        lines = f.read().splitlines()
+    columns, claims, regret = {}, {}, {}
+    section = None
+    for line in lines:
+        if line.startswith("### "):
+            section = line[4:]
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if len(cells) < 3 or cells[0] not in ("reacher", "pusher"):
+            continue
+        key = (cells[0], cells[1])
+        if section is None and len(cells) == 8:
+            columns[key] = cells[5:8]
+        elif section == "Claims" and len(cells) == 4:
+            claims[key] = cells[2:4]
+        elif section == "Regret growth":
+            regret[key] = cells
+    return columns, claims, regret
+
+
+def test_reproducing_page_quotes_the_committed_table():
+    """docs/reproducing.md's Table 1 and regret rows are the committed table's numbers."""
+    with open(os.path.join(ROOT, "docs", "reproducing.md"), encoding="utf-8") as f:
+        page = f.read().replace("−", "-")
+    columns, claims, regret = _committed_table1()
+    main = re.findall(r"^\| (Reacher|Pusher), (linear|MLP) \| ([^|]+ ± [^|]+) \| (.+?) \| (.+?) \|$", page, re.M)
+    assert len(main) == 4
+    for task, learner, ours, _, ratio in main:
+        key = (task.lower(), learner.lower())
+        assert ours.split(" / ") == [re.sub(r" \[.*\]$", "", c) for c in columns[key]], key
+        assert ratio.split(" (")[0] == claims[key][0].split(":")[0], key  # learner / PETS [interval]
+    growth = re.findall(
+        r"^\| (Reacher|Pusher), (linear|MLP) \| [\d. /]+ \| (\w+) \(([^)]+)\) \| ([^|]+) \| ([^|]+) \|$", page, re.M
+    )
+    assert len(growth) == 4
+    for task, learner, verdict, rho, per_seed, floors in growth:
+        cells = regret[(task.lower(), learner.lower())]
+        assert (f"**{verdict}**", rho, per_seed.strip()) == (cells[3], cells[4], cells[7])
+        assert floors.strip() == f"{cells[8]} / {cells[9]}"
+
+
 def test_links_resolve():
     """Every relative Markdown link and backticked docs/ path in the README and docs/ exists."""
     pages = [README] + [
@@ -82,10 +125,10 @@ def test_code_points_to_decisions_that_exist():
     with open(os.path.join(ROOT, "docs", "decisions.md"), encoding="utf-8") as f:
         headings = {line.lstrip("#").strip() for line in f if line.startswith("#")}
     missing = []
-    for top in ("src", "envs"):
+    for top in ("src", "envs", "tests"):
         for folder, _, files in os.walk(os.path.join(ROOT, top)):
             for name in files:
-                if name.endswith(".py"):
+                if name.endswith(".py") and name != "test_readme.py":  # not this test's own pattern
                     with open(os.path.join(folder, name), encoding="utf-8") as f:
                         text = f.read().replace("\n", " ")
                     for heading in re.findall(r'decisions\.md[,;]?\s*(?:#\s*)?"([^"]+)"', text):

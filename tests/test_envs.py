@@ -270,6 +270,14 @@ def test_mjx_matches_c_mujoco_random_actions(jitted, name):
     assert np.all(np.isfinite(traj.obs)) and np.all(np.isfinite(traj.reward))
     np.testing.assert_array_equal(traj.info["step"], np.arange(1, 151))
     np.testing.assert_array_equal(traj.done, (np.arange(1, 151) >= env.horizon).astype(np.float32))
+    # cost == -reward on the same transitions (Pusher: its reward scores the state before)
+    obs = np.concatenate([np.asarray(state.obs)[None], traj.obs[:-1]])
+    cost = np.asarray(jax.jit(jax.vmap(env.cost))(obs, actions.astype(np.float32), traj.obs))
+    if name == "pusher":
+        ctrl = 0.1 * np.sum(actions**2, -1)
+        np.testing.assert_allclose(cost[:-1] - ctrl[:-1], -(traj.reward[1:] + ctrl[1:]), atol=1e-4)
+    else:
+        np.testing.assert_allclose(cost, -traj.reward, atol=1e-4, rtol=1e-5)
 
 
 _F64_SCRIPT = textwrap.dedent(
@@ -599,7 +607,9 @@ def test_reset_and_step_do_not_retrace(jitted, name):
     assert j.traces["reset"] == 1 and j.traces["step"] == 1, dict(j.traces)
 
 
-@pytest.mark.parametrize("name", NAMES)
+# Reacher and Pusher batch the same MjxEnv code as Cartpole: slow (a vmapped MJX rollout
+# compiles for ~45 s each); the fast MJX-vs-C test checks their physics and cost per step.
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) for n in NAMES[:2]] + ["cartpole"])
 def test_rollout_vmapped(jitted, name):
     j = jitted[name]
     env = j.env

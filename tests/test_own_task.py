@@ -36,13 +36,13 @@ def test_the_example_task_builds_by_name_and_resets_to_random_goals():
     np.testing.assert_allclose(nxt.obs[4:6], states.obs[0, 4:6])  # the goal stays
 
 
-def test_cli_trains_resumes_and_extends_the_example_task(tmp_path, capsys):
-    """An MJX task of one's own from the CLI: trained, extended by a resume, and its folder holds
-    what the README says."""
+def test_cli_trains_and_resumes_the_example_task(tmp_path, capsys):
+    """An MJX task of one's own from the CLI: stopped, resumed to the end (the CLI's extensions
+    are tested on the toy task), and its folder holds what the README says."""
     out = str(tmp_path / "run")
     args = ["--env", TASK, "--preset", "smoke", "--env-option", "horizon=10", "--quiet", "--out", out]
-    assert cli.main(args + ["--iterations", "2", "--checkpoint-every", "1"]) == 0
-    assert cli.main(["--out", out, "--resume", "--iterations", "3", "--quiet", "--no-plot"]) == 0
+    assert cli.main(args + ["--iterations", "3", "--checkpoint-every", "1", "--stop-after", "2"]) == 0
+    assert cli.main(["--out", out, "--resume", "--quiet", "--no-plot"]) == 0
     rows = runs.read_metrics(out)
     assert [r["iteration"] for r in rows] == [1, 2, 3] and rows[-1]["learner_final_distance"] is not None
     assert runs.read_run_config(out)["config"]["env"] == TASK

@@ -57,7 +57,7 @@ from fitjax.supervisor.presets import PRESETS, get_preset
 
 SCRIPT = os.path.abspath(__file__)
 PRECISIONS = ("float32", "bfloat16")
-VARIANTS = ("preset", "previous")
+VARIANTS = ("preset", "no-warm-start")
 MACHINE_COLUMNS = C.MACHINE_COLUMNS
 
 
@@ -396,7 +396,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--variants",
         default=",".join(VARIANTS),
-        help="preset: the preset's planner; previous: the same without warm starts "
+        help="preset: the preset's planner; no-warm-start: the same without warm starts "
         "(labels from scratch with the controller's CEM, PETS's variance)",
     )
     p.add_argument("--reps", type=int, default=3, help="max warm calls per measurement (median)")
@@ -450,12 +450,12 @@ def child_spec(args) -> dict:
 
 def cases(args):
     """``(task, preset, variant, planner config, precision)`` of every case to run; the
-    ``previous`` variant only where it differs from the preset."""
+    ``no-warm-start`` variant only where it differs from the preset."""
     for task in sorted(set(args.tasks)):
         for preset in args.presets:
             for variant in args.variants:
                 planner = planner_of(preset, task, variant)
-                if variant == "previous" and planner == planner_of(preset, task, "preset"):
+                if variant == "no-warm-start" and planner == planner_of(preset, task, "preset"):
                     continue  # the preset has no warm starts: the same case twice
                 for precision in args.precisions:
                     yield task, preset, variant, planner, precision

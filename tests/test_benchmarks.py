@@ -61,9 +61,9 @@ def test_rollout_vs_relabel_cases_rows_and_report_from_fake_timings(tmp_path):
     assert case[:3] + case[4:] == ("cartpole", "smoke", "preset", "float32")
     # the cpu preset warm-starts its labels: the variant without warm starts is a case of its own
     full = bench.parse_args(["--tasks", "reacher", "--presets", "cpu", "--precisions", "float32"])
-    preset, previous = bench.cases(full)
-    assert (preset[2], previous[2]) == ("preset", "previous")
-    assert previous[3].label_start == "scratch" and previous[3].label_cem is None
+    preset, unwarmed = bench.cases(full)
+    assert (preset[2], unwarmed[2]) == ("preset", "no-warm-start")
+    assert unwarmed[3].label_start == "scratch" and unwarmed[3].label_cem is None
     # the fixed settings: --quick's for the harness check, the committed runs' otherwise
     assert (args.cache, args.horizon, args.scaling_states) == (True, 10, [1, 10])
     assert (full.cache, full.horizon, full.scaling_task) == (False, 0, "reacher")

@@ -339,24 +339,23 @@ def render_table(rows: list[dict], cells: list[dict], baselines: dict | None = N
                 + " | ".join(_column(r["returns"][w]) for w in WHO)
                 + " |"
             )
-        lines += [
-            "",
-            "IQM of all seed × goal returns, learner / supervisor / PETS: "
-            + "; ".join(
-                f"{r['task']} {r['learner']}: " + " / ".join(_num((r["returns"][w] or {}).get("iqm")) for w in WHO)
-                for r in vrows
-                if r["learner"]
-            )
-            + ".",
-            "",
-            "### Claims",
-            "",
-            f"| task | learner | learner / PETS < {1 + WITHIN:.2f} (within 16%) | learner − supervisor > 0 |",
-            "|---|---|---|---|",
-        ]
-        for r in vrows:
-            if not r["learner"]:
-                continue
+        fit_rows = [r for r in vrows if r["learner"]]
+        if fit_rows:
+            lines += [
+                "",
+                "IQM of all seed × goal returns, learner / supervisor / PETS: "
+                + "; ".join(
+                    f"{r['task']} {r['learner']}: " + " / ".join(_num((r["returns"][w] or {}).get("iqm")) for w in WHO)
+                    for r in fit_rows
+                )
+                + ".",
+                "",
+                "### Claims",
+                "",
+                f"| task | learner | learner / PETS < {1 + WITHIN:.2f} (within 16%) | learner − supervisor > 0 |",
+                "|---|---|---|---|",
+            ]
+        for r in fit_rows:
             paper = r["paper"]
             within_paper = _paper_verdict(paper[0] / paper[2] < 1 + WITHIN) if paper else None
             beats_paper = _paper_verdict(paper[0] > paper[1]) if paper else None

@@ -7,7 +7,7 @@ import os
 import pytest
 
 from fitjax import cli, runs
-from fitjax.algorithms.config import RunConfig, config_from_dict, setting_paths
+from fitjax.algorithms.config import RunConfig, config_from_dict, make_config, setting_paths
 
 TOY = ["--env", "toy_env:PointMass", "--preset", "smoke", "--env-option", "horizon=8", "--quiet", "--no-plot"]
 
@@ -85,10 +85,17 @@ def test_every_setting_is_a_flag_and_show_config_lists_them(capsys):
 
 
 def test_help_names_each_settings_default():
-    text = " ".join(cli.build_parser().format_help().split())
-    for path, default in setting_paths(RunConfig()):
+    """Each setting's help shows the value a run without flags uses (the cpu preset on Reacher)
+    and says when presets or tasks set it."""
+    parser = cli.build_parser()
+    default = make_config(iterations=cli.DEFAULT_ITERATIONS)
+    by_dest = {a.dest: a.help for a in parser._actions}
+    for path, _ in setting_paths(RunConfig()):
         if path != "env_overrides":
-            assert f"default {json.dumps(default)}" in text, path
+            assert f"default {json.dumps(cli._value(default, path))}" in by_dest[path], path
+    assert by_dest["planner.cem.population"].endswith("(the cpu preset on Reacher; each preset and task sets its own)")
+    assert "default 400" in by_dest["planner.cem.population"]  # the cpu preset's, not PlannerConfig's
+    assert "preset" not in by_dest["eval_every"] and by_dest["eval_every"].startswith("evaluate the learner")
 
 
 def test_resume_refuses_contradicting_flags_and_bad_folders(tmp_path, capsys):

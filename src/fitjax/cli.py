@@ -33,6 +33,20 @@ HELP = {
     "iterations": f"training iterations (a new run: {DEFAULT_ITERATIONS}; with --resume: the saved run's; "
     "more extends it)",
     "learner.kind": "linear (ridge regression) or mlp (2x20 ReLU, Adam)",
+    "rollouts_per_iteration": "learner episodes collected per iteration",
+    "random_rollouts": "uniform-random episodes that train the first supervisor",
+    "beta": "DAgger mixing: the supervisor acts with probability beta * beta_decay**i while collecting",
+    "beta_decay": "beta's decay per iteration",
+    "refresh_labels": "relabel the whole aggregate with the newest supervisor every iteration",
+    "supervisor_rollouts_every": "FIT: every k iterations one supervisor MPC episode joins its model data (0: off)",
+    "eval_every": "evaluate the learner every k iterations and after the last (0: never)",
+    "eval_episodes": "the learner's evaluation episodes",
+    "eval_supervisor_every": "evaluate the supervisor (PETS: its controller) every k iterations and after the last "
+    "(0: never)",
+    "eval_supervisor_episodes": "its evaluation episodes (the first of the learner's)",
+    "final_eval_episodes": "after the last iteration, learner and supervisor on this many episodes instead (0: off)",
+    "label_devices": "FIT: split the labels over the first N devices",
+    "supervisor_from": "FIT: label with the final supervisor of this run folder, frozen (distillation)",
 }
 
 
@@ -41,10 +55,32 @@ def _flag(path: str) -> str:
     return "--" + (path.replace("_", "-") if "." not in path else path)
 
 
-def _setting_help(path: str, default) -> str:
+def _value(config, path: str):
+    """The JSON form of ``config``'s setting at a dotted ``path`` (a group: its fields)."""
+    for name in path.split("."):
+        config = getattr(config, name)
+    return dataclasses.asdict(config) if dataclasses.is_dataclass(config) else config
+
+
+def _preset_paths(default: RunConfig) -> set[str]:
+    """The settings some preset or built-in task sets differently from ``default``."""
+    from fitjax import envs
+
+    paths = set()
+    for preset in PRESETS:
+        for task in envs.names():
+            other = make_config(env=task, preset=preset, iterations=default.iterations)
+            paths |= {p for p, _ in setting_paths(RunConfig()) if _value(other, p) != _value(default, p)}
+    return paths - set(BASE)
+
+
+def _setting_help(path: str, default: RunConfig, preset_paths: set[str]) -> str:
+    """A setting's help: what it is and the value ``python train.py`` without flags uses."""
     text = HELP.get(path, "")
-    shown = json.dumps(default)
-    return (text + "; " if text else "") + f"default {shown} (the preset's, for a supervisor setting)"
+    shown = f"default {json.dumps(_value(default, path))}"
+    if path in preset_paths:
+        shown += " (the cpu preset on Reacher; each preset and task sets its own)"
+    return (text + "; " if text else "") + shown
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -79,10 +115,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--show-config", action="store_true", help="print every setting (PATH=VALUE) and exit")
     settings = p.add_argument_group("settings (RunConfig fields; a flag left out keeps the preset's value)")
     settings.add_argument("--learner", dest="learner.kind", default=None, help=argparse.SUPPRESS)
-    for path, default in setting_paths(RunConfig()):
+    default = make_config(iterations=DEFAULT_ITERATIONS)  # python train.py without flags
+    preset_paths = _preset_paths(default)
+    for path, _ in setting_paths(RunConfig()):
         if path == "env_overrides":
             continue
-        settings.add_argument(_flag(path), dest=path, default=None, metavar="V", help=_setting_help(path, default))
+        help_text = _setting_help(path, default, preset_paths)
+        settings.add_argument(_flag(path), dest=path, default=None, metavar="V", help=help_text)
     settings.add_argument(
         "--env-option",
         action="append",

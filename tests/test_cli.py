@@ -8,6 +8,7 @@ import pytest
 
 from fitjax import cli, runs
 from fitjax.algorithms.config import RunConfig, config_from_dict, make_config, setting_paths
+from fitjax.supervisor.cem import CEMConfig
 
 TOY = ["--env", "toy_env:PointMass", "--preset", "smoke", "--env-option", "horizon=8", "--quiet", "--no-plot"]
 
@@ -82,6 +83,18 @@ def test_every_setting_is_a_flag_and_show_config_lists_them(capsys):
     lines = capsys.readouterr().out.splitlines()
     assert "beta=0.25" in lines and "planner.cem.population=32" in lines
     assert len(lines) == len(setting_paths(cfg))  # every field, one line each
+
+
+def test_an_optional_groups_fields_are_flags():
+    """``planner.label_cem`` (the cpu preset's label CEM; unset in pets) has a flag per field:
+    it changes the preset's group, or sets the group starting from CEMConfig's defaults."""
+    parser = cli.build_parser()
+    cpu = cli.config_from_args(parser.parse_args(["--planner.label_cem.population", "100"]))
+    assert cpu.planner.label_cem.population == 100 and cpu.planner.label_cem.iterations == 1  # the preset's
+    pets = cli.config_from_args(parser.parse_args(["--preset", "pets", "--planner.label_cem.elites", "10"]))
+    assert pets.planner.label_cem == CEMConfig(elites=10)
+    unset = cli.config_from_args(parser.parse_args(["--preset", "pets"]))
+    assert unset.planner.label_cem is None
 
 
 def test_help_names_each_settings_default():

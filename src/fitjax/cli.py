@@ -15,7 +15,7 @@ import os
 import re
 import sys
 
-from fitjax.algorithms.config import RunConfig, apply_overrides, make_config, setting_paths
+from fitjax.algorithms.config import RunConfig, apply_overrides, make_config, optional_group_paths, setting_paths
 from fitjax.protocols import ProtocolError
 from fitjax.runs import folder, loggers
 from fitjax.runs.checkpoint import CheckpointError
@@ -55,10 +55,22 @@ def _flag(path: str) -> str:
     return "--" + (path.replace("_", "-") if "." not in path else path)
 
 
+def flag_paths() -> list[str]:
+    """Every setting with a flag, in field order: each :func:`setting_paths` leaf, and after an
+    optional group (``planner.label_cem``) each of its fields."""
+    inner = optional_group_paths()
+    out = []
+    for path, _ in setting_paths(RunConfig()):
+        if path != "env_overrides":
+            out += [path] + [p for p in inner if p.startswith(path + ".")]
+    return out
+
+
 def _value(config, path: str):
-    """The JSON form of ``config``'s setting at a dotted ``path`` (a group: its fields)."""
+    """The JSON form of ``config``'s setting at a dotted ``path`` (a group: its fields; a field
+    of an unset group: None)."""
     for name in path.split("."):
-        config = getattr(config, name)
+        config = getattr(config, name, None)
     return dataclasses.asdict(config) if dataclasses.is_dataclass(config) else config
 
 
@@ -70,7 +82,7 @@ def _preset_paths(default: RunConfig) -> set[str]:
     for preset in PRESETS:
         for task in envs.names():
             other = make_config(env=task, preset=preset, iterations=default.iterations)
-            paths |= {p for p, _ in setting_paths(RunConfig()) if _value(other, p) != _value(default, p)}
+            paths |= {p for p in flag_paths() if _value(other, p) != _value(default, p)}
     return paths - set(BASE)
 
 
@@ -117,9 +129,7 @@ def build_parser() -> argparse.ArgumentParser:
     settings.add_argument("--learner", dest="learner.kind", default=None, help=argparse.SUPPRESS)
     default = make_config(iterations=DEFAULT_ITERATIONS)  # python train.py without flags
     preset_paths = _preset_paths(default)
-    for path, _ in setting_paths(RunConfig()):
-        if path == "env_overrides":
-            continue
+    for path in flag_paths():
         help_text = _setting_help(path, default, preset_paths)
         settings.add_argument(_flag(path), dest=path, default=None, metavar="V", help=help_text)
     settings.add_argument(
@@ -137,7 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _explicit(args) -> list[tuple[str, str]]:
     """``(path, value)`` of every setting flag given, in field order, then each ``--set``."""
-    given = [(path, getattr(args, path)) for path, _ in setting_paths(RunConfig()) if hasattr(args, path)]
+    given = [(path, getattr(args, path)) for path in flag_paths() if hasattr(args, path)]
     given = [(path, value) for path, value in given if value is not None]
     for assignment in args.set or ():
         path, sep, value = assignment.partition("=")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import typing
 from collections.abc import Iterable
 from typing import Any
 
@@ -180,6 +181,23 @@ def setting_paths(config: Any, prefix: str = "") -> list[tuple[str, Any]]:
     return out
 
 
+def optional_group_paths(config: Any = None, prefix: str = "") -> list[str]:
+    """The dotted paths of the fields inside optional groups that ``config`` (default
+    ``RunConfig()``) leaves unset: ``planner.label_cem.population``, ... (a flag for each, set
+    where a preset fills the group)."""
+    config = RunConfig() if config is None else config
+    hints = typing.get_type_hints(type(config))
+    out = []
+    for field in dataclasses.fields(config):
+        value, path = getattr(config, field.name), prefix + field.name
+        if dataclasses.is_dataclass(value):
+            out += optional_group_paths(value, path + ".")
+        elif value is None:
+            groups = [t for t in typing.get_args(hints[field.name]) if dataclasses.is_dataclass(t)]
+            out += [f"{path}.{f.name}" for g in groups for f in dataclasses.fields(g)]
+    return out
+
+
 def _parse_value(text: str) -> Any:
     try:
         return json.loads(text)
@@ -239,11 +257,11 @@ def _set_path(config: Any, parts: list[str], value_text: str, path: str) -> Any:
         new = _coerce(path, current, _parse_value(value_text), value_text)
     elif dataclasses.is_dataclass(current):
         new = _set_path(current, parts[1:], value_text, path)
-    elif current is None:
-        raise ValueError(
-            f"--set {path}: {'.'.join(path.split('.')[: -len(parts) + 1])} is unset "
-            f"(None: the default applies); it cannot take a field"
-        )
+    elif current is None:  # a field of an unset optional group: the group starts from its defaults
+        kinds = [t for t in typing.get_args(typing.get_type_hints(type(config))[head]) if dataclasses.is_dataclass(t)]
+        if not kinds:
+            raise ValueError(f"--set {path}: {head} is a single setting, not a group")
+        new = _set_path(kinds[0](), parts[1:], value_text, path)
     else:
         raise ValueError(f"--set {path}: {head} is a single setting, not a group")
     return dataclasses.replace(config, **{head: new})
@@ -254,8 +272,9 @@ def apply_overrides(config: RunConfig, assignments: Iterable[str]) -> RunConfig:
     ``planner.cem.population=200``, ``ensemble.hidden_sizes=[200,200]``,
     ``learner.kind=mlp``. Values are JSON (numbers, true/false, null, lists) or bare strings,
     and must match the type of the setting they replace; any path :func:`setting_paths` lists
-    can be set, and an optional group (``planner.label_cem``) can be unset with ``null``. Errors
-    name the assignment."""
+    can be set, and an optional group (``planner.label_cem``) can be unset with ``null``; a
+    field of an unset group sets the group, starting from its defaults. Errors name the
+    assignment."""
     for assignment in assignments:
         path, sep, value_text = assignment.partition("=")
         path = path.strip()

@@ -54,7 +54,7 @@ from typing import Any
 import fitjax
 from fitjax import cli, envs, runs
 from fitjax.algorithms import evaluation
-from fitjax.algorithms.config import RunConfig, config_from_dict, setting_paths
+from fitjax.algorithms.config import RunConfig, config_from_dict
 from fitjax.analysis import statistics, table1
 from fitjax.runs import (
     CHECKPOINT_DIR,
@@ -157,7 +157,7 @@ class Job:
         extra = list(extra)
         parser = cli.build_parser()
         own = vars(parser.parse_args(extra))
-        settings = {path for path, _ in setting_paths(RunConfig())} | {"learner.kind", "env_option", "set"}
+        settings = set(cli.flag_paths()) | {"learner.kind", "env_option", "set"}
         run_flags = sorted(d for d, v in own.items() if d not in settings and v != parser.get_default(d))
         if run_flags:
             flags = ", ".join("--" + d.replace("_", "-") for d in run_flags)

@@ -546,7 +546,9 @@ def render(out_dir: str, tasks: Iterable[str], seeds: Iterable[int]) -> dict:
 
 
 # ------------------------------------------------------------------------ running
-CHECKPOINT_EVERY = 10
+# Five vmapped PETS seeds take ~6 min an iteration on one core (Reacher, cpu preset): a job
+# stopped by the end of a session loses at most two iterations.
+CHECKPOINT_EVERY = 2
 SPLIT_EXIT = 3  # a job's seeds stand at different checkpoints: the study reruns them one per job
 
 

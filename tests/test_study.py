@@ -339,7 +339,7 @@ def test_jobs_run_split_and_fail_without_stopping_the_study(tmp_path, capsys):
             "out_dir": os.path.join(runs_dir, "reacher-fit-linear-s{seed}"),
             "seeds": [seed],
             "resume": True,
-            "checkpoint_every": 10,
+            "checkpoint_every": study.CHECKPOINT_EVERY,
             "plot": False,
             "finishers": 1,  # the regret
             "progress": False,

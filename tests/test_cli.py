@@ -143,7 +143,7 @@ def test_resume_refuses_contradicting_flags_and_bad_folders(tmp_path, capsys):
 @pytest.mark.slow  # a whole MJX run three times; the driver's resume tests and the example task's CLI run cover it fast
 def test_an_mjx_run_resumes_exactly_and_writes_its_outputs(tmp_path, capsys):
     """Cartpole (MJX): a run stopped after 2 of 3 iterations and resumed equals the uninterrupted
-    run, metric for metric; the folder holds what the README says."""
+    run, metric for metric (the example task's CLI test checks the folder's files)."""
     small = ["--env", "cartpole", "--preset", "smoke", "--env-option", "horizon=12", "--eval-every", "2", "--quiet"]
     args = small + ["--iterations", "3", "--checkpoint-every", "1", "--seed", "3"]
     full, part = str(tmp_path / "full"), str(tmp_path / "part")
@@ -158,11 +158,3 @@ def test_an_mjx_run_resumes_exactly_and_writes_its_outputs(tmp_path, capsys):
             k: v for k, v in rb.items() if k not in runs.MACHINE_KEYS
         }
     assert a[0].get("learner_return") is None and a[1]["learner_return"] is not None  # evaluated every 2
-    for name in ("config.json", "versions.json", "summary.json", "compile.json", "returns.png", "metrics.jsonl"):
-        assert os.path.exists(os.path.join(full, name)), name
-    with open(os.path.join(full, "summary.json")) as f:
-        summary = json.load(f)
-    assert summary["finished"] and summary["final"]["learner"]["iteration"] == 3
-    assert set(json.load(open(os.path.join(full, "compile.json")))) >= {"init", "step", "learner evaluation"}
-    with open(os.path.join(part, "versions.json")) as f:
-        assert [r["at_iteration"] for r in json.load(f)["resumed"]] == [2]

@@ -55,7 +55,7 @@ import fitjax
 from fitjax import cli, envs, runs
 from fitjax.algorithms import evaluation
 from fitjax.algorithms.config import RunConfig, config_from_dict
-from fitjax.analysis import statistics, table1
+from fitjax.analysis import run_regret, statistics, table1
 from fitjax.runs import (
     CHECKPOINT_DIR,
     CONFIG_FILE,
@@ -310,7 +310,8 @@ def study_summary(cells: list[dict]) -> list[dict]:
     out = []
     for c in sorted(cells, key=lambda c: c["name"]):
         s = c["summary"]
-        growth = (c["regret"] or {}).get("growth") or _growth(c["regret"])
+        regret = c["regret"] or {}
+        growth = regret.get("growth") or (regret and run_regret.growth_of(regret["regret"], regret["n"])) or {}
         out.append(
             {
                 "cell": c["name"],
@@ -338,16 +339,6 @@ def _final_same_goals(cell: dict) -> float | None:
     """A FIT cell's final learner return on the goals of the curves' MPC evaluations."""
     last = [r for r in cell["metrics"] if r.get("iteration") == cell["summary"].get("iterations")]
     return last[-1].get(f"{SAME_GOALS}_return") if last and cell["config"]["algo"] == "fit" else None
-
-
-def _growth(regret: dict | None) -> dict:
-    """The growth verdict of a regret.json written before it carried one."""
-    if not regret:
-        return {}
-    try:
-        return statistics.growth_verdict(regret["regret"], regret["n"]).as_dict()
-    except (KeyError, ValueError):
-        return {}
 
 
 def _curve(cells: list[dict], key: str):

@@ -173,14 +173,14 @@ def compute_regret(
         "supervisor_convergence": np.asarray(f).tolist(),
         "label_noise_floor": np.asarray(floor).tolist(),
         "growth_exponent": float(regret.growth_exponent(curve, n=points)),
-        "growth": _growth(curve, points),
+        "growth": growth_of(curve, points),
     }
     if linear:
         out["theorem1"] = _theorem1(states, mask, env, f, history, jax.tree.map(lambda t: t[-1], thetas))
     return out
 
 
-def _growth(curve, points) -> dict | None:
+def growth_of(curve, points) -> dict | None:
     """The growth verdict of the curve (:func:`fitjax.analysis.statistics.growth_verdict`), or
     None for a run too short to have a regret point in every quarter."""
     try:

@@ -1,5 +1,6 @@
-"""The Cartpole study (§8.4): the quick version runs end to end through FIT, its OGD learner
-steps on the newest iteration only, bad arguments fail clearly."""
+"""The Cartpole study (§8.4): the quick version runs end to end through FIT (with a cheap
+feedback supervisor in the fast suite, with iLQR in the slow one), its OGD learner steps on the
+newest iteration only, bad arguments fail clearly."""
 
 import dataclasses
 import json
@@ -16,16 +17,41 @@ from fitjax.analysis import cartpole_study, regret
 from fitjax.analysis.cartpole_study import QUICK, StudyConfig, make_ogd_learner
 from fitjax.core.buffer import buffer_add, buffer_init
 from fitjax.protocols import check_learner
+from fitjax.supervisor.ilqr import ILQR, ILQRInfo, ILQRSupervisor, zero_actions
 
 # The learner only needs the task's sizes and action bounds.
 TASK = SimpleNamespace(observation_size=4, action_size=1, action_low=np.array([-3.0]), action_high=np.array([3.0]))
 
 
-@pytest.fixture(scope="module")
-def quick_run(tmp_path_factory):
-    """One quick study through the CLI, shared by the tests below (one trace and compile)."""
+class FeedbackSupervisor(ILQRSupervisor):
+    """The study's ψ_i = clip(raw(s) + b_i) with a fixed linear feedback as ``raw`` in place of
+    iLQR's first action: like iLQR's, a deterministic function of the state, but it compiles in
+    a fraction of the time (the iLQR study runs in the slow suite)."""
+
+    def __init__(self, env, config: StudyConfig):
+        super().__init__(env, config.ilqr, bias_scale=config.bias_scale, clip=config.clip_labels, report_actions=True)
+        gain = jnp.asarray([[0.5, 8.0, 0.3, 1.0]], jnp.float32)
+        zero = jnp.zeros((), jnp.float32)
+
+        def solve(obs, init_actions):
+            plan = jnp.broadcast_to(jnp.clip(gain @ obs, self.low, self.high), init_actions.shape)
+            h, a = init_actions.shape
+            info = ILQRInfo(zero, zero, jnp.zeros(config.ilqr.iterations), zero, jnp.int32(0), None, None)
+            return plan, info._replace(states=jnp.zeros((h + 1, obs.shape[-1])), gains=jnp.zeros((h, a, obs.shape[-1])))
+
+        self.ilqr = ILQR(solve=solve, policy=lambda params, obs, key: solve(obs, zero_actions(env, config.ilqr))[0][0])
+
+
+@pytest.fixture(scope="module", params=["feedback", pytest.param("ilqr", marks=pytest.mark.slow)])
+def quick_run(request, tmp_path_factory):
+    """One quick study, shared by the tests below (one trace and compile): with the feedback
+    stand-in through ``run_study``, and with iLQR through the CLI."""
     out = str(tmp_path_factory.mktemp("cartpole_study"))
-    assert cartpole_study.main(["--out", out, "--quick"]) == 0
+    if request.param == "ilqr":
+        assert cartpole_study.main(["--out", out, "--quick"]) == 0
+    else:
+        supervisor = FeedbackSupervisor(cartpole_study.study_env(QUICK), QUICK)
+        cartpole_study.run_study(QUICK, out, supervisor=supervisor)
     with open(os.path.join(out, "results.json")) as fh:
         return out, json.load(fh)
 
@@ -144,6 +170,9 @@ def test_config_errors():
         make_ogd_learner(TASK, (1.0, 1.0), alpha=1.0, ridge=1.0, radius=1.0)
     with pytest.raises(ValueError, match="rollout_horizon"):
         cartpole_study.make_study(envs.make("cartpole", horizon=QUICK.rollout_horizon + 1), QUICK)
+    env = cartpole_study.study_env(QUICK)
+    with pytest.raises(ValueError, match="report_actions"):
+        cartpole_study.make_study(env, QUICK, ILQRSupervisor(env, QUICK.ilqr))
     cfg = cartpole_study.run_config(QUICK)
     assert (cfg.iterations, cfg.rollouts_per_iteration, cfg.eval_every, cfg.eval_supervisor_every) == (
         QUICK.iterations,

@@ -73,34 +73,35 @@ def test_vmapped_seeds_match_lone_seeds(tmp_path, algo, learner):
 
 
 def test_vmapped_seeds_resume_and_extend_together_or_alone(tmp_path):
-    cfg = _config(iterations=2)
+    # The programs of the test above (3 seeds, 3 iterations) and of the 4-iteration lone run
+    # below: the compilation cache serves them.
+    cfg = _config()
     out = str(tmp_path / "s{seed}")
-    _train(cfg, out, seeds=[0, 1], checkpoint_every=1, stop_after=1)
-    _train(cfg, out, seeds=[0, 1], resume=True)
-    _train(dataclasses.replace(cfg, iterations=3), str(tmp_path / "s1"), seeds=[1], resume=True)  # one alone
-    assert [r["iteration"] for r in runs.read_metrics(tmp_path / "s1")] == [1, 2, 3]
-    assert [r["iteration"] for r in runs.read_metrics(tmp_path / "s0")] == [1, 2]
+    _train(cfg, out, seeds=[0, 1, 2], checkpoint_every=1, stop_after=1)
+    _train(cfg, out, seeds=[0, 1, 2], resume=True)
+    _train(dataclasses.replace(cfg, iterations=4), str(tmp_path / "s1"), seeds=[1], resume=True)  # one alone
+    assert [r["iteration"] for r in runs.read_metrics(tmp_path / "s1")] == [1, 2, 3, 4]
+    assert [r["iteration"] for r in runs.read_metrics(tmp_path / "s0")] == [1, 2, 3]
     with pytest.raises(runs.TrainError, match="different iterations"):
-        _train(dataclasses.replace(cfg, iterations=4), out, seeds=[0, 1], resume=True)
+        _train(dataclasses.replace(cfg, iterations=5), out, seeds=[0, 1, 2], resume=True)
 
 
 def test_stopped_resumed_and_extended_runs_equal_one_long_run(tmp_path):
     long_cfg = _config(iterations=4)
     _train(long_cfg, tmp_path / "long")
-    _train(_config(iterations=2), tmp_path / "short", checkpoint_every=1, stop_after=1)
-    _train(_config(iterations=2), tmp_path / "short", resume=True)
+    _train(_config(), tmp_path / "short", checkpoint_every=1, stop_after=1)  # the lone programs above
+    _train(_config(), tmp_path / "short", resume=True)
     _train(long_cfg, tmp_path / "short", resume=True)
     with open(tmp_path / "short" / "config.json") as f:
-        assert json.load(f)["extended_from"] == [2]
+        assert json.load(f)["extended_from"] == [3]
     long, short = runs.read_metrics(tmp_path / "long"), runs.read_metrics(tmp_path / "short")
-    # the same iterations; the evaluation after iteration 2 differs only in being due (the last)
-    short[1] = {k: v for k, v in short[1].items() if not k.startswith("supervisor_")}
-    long[1] = {k: v for k, v in long[1].items() if not k.startswith("supervisor_")} | {
-        k: v for k, v in long[1].items() if k.startswith("supervisor_")
-    }
-    _assert_rows_close([long[0], long[2], long[3]], [short[0], short[2], short[3]], rtol=1e-5)
+    # the same iterations; iteration 3 was the short run's last, so its supervisor was evaluated
+    extra = set(short[2]) - set(long[2])
+    assert extra and all(k.startswith("supervisor_") for k in extra)
+    short[2] = {k: v for k, v in short[2].items() if k not in extra}
+    _assert_rows_close(long, short, rtol=1e-5)
     with pytest.raises(runs.TrainError, match="cannot shrink"):
-        _train(_config(iterations=3), tmp_path / "short", resume=True)
+        _train(_config(iterations=2), tmp_path / "short", resume=True)
 
 
 def test_a_second_writer_is_refused(tmp_path):

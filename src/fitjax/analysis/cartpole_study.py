@@ -169,20 +169,27 @@ def run_config(config: StudyConfig) -> RunConfig:
     )
 
 
-def make_study(env, config: StudyConfig):
+def study_supervisor(env, config: StudyConfig) -> ILQRSupervisor:
+    """The study's ψ_i: ``clip(iLQR(s) + (c/√i)·u)``, reporting the raw iLQR actions."""
+    return ILQRSupervisor(env, config.ilqr, bias_scale=config.bias_scale, clip=config.clip_labels, report_actions=True)
+
+
+def make_study(env, config: StudyConfig, supervisor: ILQRSupervisor | None = None):
     """Jitted ``(run(key) -> (state, metrics), analyse(state, metrics) -> results)``: ``run`` is
-    :func:`fitjax.algorithms.fit.make_fit` with the OGD learner and the iLQR supervisor,
-    ``init`` then ``lax.scan`` of ``step`` N times."""
+    :func:`fitjax.algorithms.fit.make_fit` with the OGD learner and ``supervisor``
+    (:func:`study_supervisor` by default; another must report its raw actions and label with
+    ``finish(state, raw)``, as :class:`~fitjax.supervisor.ilqr.ILQRSupervisor` does), ``init``
+    then ``lax.scan`` of ``step`` N times."""
     if env.horizon != config.rollout_horizon:
         raise ValueError(f"env.horizon {env.horizon} != rollout_horizon {config.rollout_horizon}")
+    if supervisor is not None and not supervisor.report_actions:
+        raise ValueError("the study's supervisor must report its raw actions (report_actions=True)")
     n, t = config.iterations, config.rollouts * config.rollout_horizon
     o, a = env.observation_size, env.action_size
     low, high = np.asarray(env.action_low, np.float32), np.asarray(env.action_high, np.float32)
     ogd_kw = {"ridge": config.ridge, "radius": config.radius}
     learner = make_ogd_learner(env, config.feature_scale, config.alpha, **ogd_kw)
-    supervisor = ILQRSupervisor(
-        env, config.ilqr, bias_scale=config.bias_scale, clip=config.clip_labels, report_actions=True
-    )
+    supervisor = study_supervisor(env, config) if supervisor is None else supervisor
     init, step = make_fit(run_config(config), env, learner=learner, supervisor=supervisor)
     scale = np.asarray(config.feature_scale, np.float32)
 
@@ -333,11 +340,16 @@ def _late_summary(late: dict, n: int) -> dict:
     return out
 
 
-def run_study(config: StudyConfig, out: str) -> dict:
-    """Run, analyse, plot and write ``results.json`` under ``out``; returns the summary."""
+def study_env(config: StudyConfig):
+    """The study's Cartpole: ``rollout_horizon`` steps from the wider resets."""
+    return envs.make("cartpole", horizon=config.rollout_horizon, reset_std=config.reset_std)
+
+
+def run_study(config: StudyConfig, out: str, supervisor: ILQRSupervisor | None = None) -> dict:
+    """Run, analyse, plot and write ``results.json`` under ``out``; returns the summary
+    (``supervisor``: as in :func:`make_study`, built on :func:`study_env`)."""
     os.makedirs(out, exist_ok=True)
-    env = envs.make("cartpole", horizon=config.rollout_horizon, reset_std=config.reset_std)
-    run, analyse = make_study(env, config)
+    run, analyse = make_study(study_env(config) if supervisor is None else supervisor.env, config, supervisor)
     key = jax.random.PRNGKey(config.seed)
     t0 = time.perf_counter()
     lowered = run.lower(key)

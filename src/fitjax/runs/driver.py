@@ -168,7 +168,12 @@ class _Program:
         self.num_seeds = num_seeds
         wrap = (lambda f: jax.jit(jax.vmap(f))) if self.batched else jax.jit
         self._init = wrap(algorithm.init)
-        self._like = jax.eval_shape(algorithm.init, jax.random.PRNGKey(0))
+        # One seed's state shapes, from the trace of the init that compile() lowers (tracing
+        # a task's physics costs seconds: trace it once).
+        keys = jax.ShapeDtypeStruct((num_seeds, 2) if self.batched else (2,), jnp.uint32)
+        like = jax.eval_shape(self._init, keys)
+        unbatch = lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype, weak_type=x.weak_type)
+        self._like = jax.tree.map(unbatch, like) if self.batched else like
         self._step = wrap(algorithm.step)
         self._evaluations = [(e, wrap(e.evaluate)) for e in algorithm.evaluations]
         self.init = self.step = None

@@ -643,3 +643,41 @@ def test_rollout_vmapped(jitted, name):
         c_qpos, _ = c_replay(env, qpos, qvel, np.asarray(traj.actions[1]))
         obs_qpos, _ = env.qpos_qvel_from_obs(traj.next_obs[1])
         assert np.abs(obs_qpos - c_qpos).max() < F32_QPOS_TOL[name]
+
+
+def test_programs_share_one_trace_of_the_physics():
+    """Every program that steps an env reuses one trace of its reset and step, and the cache of
+    those traces does not keep the env alive."""
+    import gc
+    import weakref
+
+    from fitjax.core.rollout import batched_episodes, episode, physics
+    from toy_env import PointMass
+
+    traces = collections.Counter()
+
+    class Counted(PointMass):
+        def reset(self, key):
+            traces["reset"] += 1
+            return super().reset(key)
+
+        def step(self, state, action):
+            traces["step"] += 1
+            return super().step(state, action)
+
+    def two_programs(env):
+        policy = lambda params, obs, key: -obs
+        key = jax.random.PRNGKey(0)
+        one = jax.jit(lambda k: episode(env, policy, None, k))(key)
+        return one, jax.jit(lambda k: batched_episodes(env, policy, None, k, 3))(key)
+
+    env = Counted(horizon=4)
+    one, many = two_programs(env)
+    assert dict(traces) == {"reset": 1, "step": 1}
+    assert one.obs.shape == (4, 2) and many.obs.shape == (3, 4, 2)
+    np.testing.assert_allclose(np.asarray(many.obs[:, 1:]), 0.9 * np.asarray(many.obs[:, :-1]), rtol=1e-6)
+    assert physics(env) is physics(env)
+    ref = weakref.ref(env)
+    del env
+    gc.collect()
+    assert ref() is None

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import weakref
 from collections.abc import Callable
 from typing import Any
 
@@ -25,6 +26,31 @@ class Trajectory:
     returns: jax.Array  # [num_envs], sum of rewards
 
 
+_PHYSICS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def physics(env) -> tuple[Callable, Callable]:
+    """``(reset, step)`` of ``env`` as jitted functions made once per env object. Every program
+    that steps the env (collection, evaluation, MPC episodes) then reuses one trace of the
+    physics instead of tracing it again (docs/decisions.md, "The physics is traced once")."""
+    try:
+        return _PHYSICS[env]
+    except KeyError:
+        pass
+    except TypeError:  # an env that is unhashable or cannot be weakly referenced: no sharing
+        return env.reset, env.step
+    ref = weakref.ref(env)  # the cache must not keep the env alive
+
+    def reset(key):
+        return ref().reset(key)
+
+    def step(state, action):
+        return ref().step(state, action)
+
+    fns = _PHYSICS[env] = (jax.jit(reset, inline=True), jax.jit(step, inline=True))
+    return fns
+
+
 def episode(env, policy: Policy, params: Any, key: jax.Array) -> Trajectory:
     """One episode of ``env.horizon`` steps (``lax.scan``); pure, so it can sit inside jit/vmap."""
     reset_key, act_key = jax.random.split(key)
@@ -34,11 +60,12 @@ def episode(env, policy: Policy, params: Any, key: jax.Array) -> Trajectory:
 def episode_from(env, policy: Policy, params: Any, reset_key: jax.Array, key: jax.Array) -> Trajectory:
     """One episode started at ``env.reset(reset_key)``, the policy's randomness from ``key``
     (a fixed ``reset_key`` gives the same goal / initial state whatever the policy)."""
-    state = env.reset(reset_key)
+    reset, step = physics(env)
+    state = reset(reset_key)
 
     def body(state, step_key):
         action = policy(params, state.obs, step_key)
-        next_state = env.step(state, action)
+        next_state = step(state, action)
         out = (state.obs, action, next_state.reward, next_state.obs)
         return next_state, out
 

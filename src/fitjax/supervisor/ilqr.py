@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from fitjax.core.rollout import Trajectory
+from fitjax.core.rollout import Trajectory, physics
 from fitjax.protocols import check_env
 from fitjax.supervisor.planner import perfect_model
 
@@ -241,14 +241,15 @@ def mpc_episode(
     solve from the current state, apply the first action (through ``transform``, e.g. a
     supervisor's bias and clip), warm start from the shifted solution. Pure (``lax.scan``);
     jit it with ``env``/``ilqr``/``steps`` static."""
-    state = env.reset(key)
+    reset, step = physics(env)
+    state = reset(key)
     transform = (lambda u: u) if transform is None else transform
 
     def body(carry, _):
         state, warm = carry
         actions, _ = ilqr.solve(state.obs, warm)
         action = transform(actions[0])
-        next_state = env.step(state, action)
+        next_state = step(state, action)
         return (next_state, shift(actions)), (state.obs, action, next_state.reward, next_state.obs)
 
     _, (obs, actions, rewards, next_obs) = jax.lax.scan(

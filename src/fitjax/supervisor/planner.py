@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 
 from fitjax.core.chunks import first_axis_chunks
-from fitjax.core.rollout import Trajectory
+from fitjax.core.rollout import Trajectory, physics
 from fitjax.supervisor.cem import CEMConfig, CEMInfo, cem_minimize
 from fitjax.supervisor.model import DynamicsModel, draw_noise
 
@@ -273,7 +273,8 @@ def make_planner(env, config: PlannerConfig = PlannerConfig()) -> Planner:
             reset_key, plan_key = jax.random.split(key)
         else:
             plan_key = key
-        state = env.reset(reset_key)
+        reset, step = physics(env)
+        state = reset(reset_key)
 
         def body(carry, step_key):
             state, solution, warm = carry
@@ -281,7 +282,7 @@ def make_planner(env, config: PlannerConfig = PlannerConfig()) -> Planner:
             # previous solution (the warm-start variance)
             solution = plan(model, state.obs, step_key, solution, warm)[0]
             action = solution[0]
-            next_state = env.step(state, action)
+            next_state = step(state, action)
             return (
                 (next_state, shift(solution), jnp.bool_(True)),
                 (state.obs, action, next_state.reward, next_state.obs),

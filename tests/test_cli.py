@@ -113,7 +113,8 @@ def test_help_names_each_settings_default():
 
 def test_resume_refuses_contradicting_flags_and_bad_folders(tmp_path, capsys):
     out = str(tmp_path / "run")
-    assert cli.main(TOY + ["--iterations", "2", "--checkpoint-every", "1", "--out", out]) == 0
+    programs = runs.ProgramCache()  # the extension below reuses the first run's state shapes
+    assert cli.main(TOY + ["--iterations", "2", "--checkpoint-every", "1", "--out", out], programs) == 0
     capsys.readouterr()
     for flags, named in (
         (["--learner", "mlp"], 'learner.kind="linear" (saved) vs "mlp"'),
@@ -124,7 +125,7 @@ def test_resume_refuses_contradicting_flags_and_bad_folders(tmp_path, capsys):
         err = capsys.readouterr().err
         assert named in err and "Traceback" not in err, err
     assert len(runs.read_metrics(out)) == 2  # nothing was written
-    assert cli.main(["--out", out, "--resume", "--quiet", "--no-plot", "--iterations", "3"]) == 0  # an extension
+    assert cli.main(["--out", out, "--resume", "--quiet", "--no-plot", "--iterations", "3"], programs) == 0  # extension
     assert [r["iteration"] for r in runs.read_metrics(out)] == [1, 2, 3]
     # a new run over a finished one, an --out under a file, a garbage config.json
     assert cli.main(TOY + ["--out", out]) == 2

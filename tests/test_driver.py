@@ -16,6 +16,8 @@ from fitjax.runs import checkpoint
 from toy_env import PointMass
 
 TASK = "toy_env:PointMass"
+# The tests train a few configurations many times: they share the compiled programs.
+PROGRAMS = runs.ProgramCache()
 
 
 def _config(**kw):
@@ -27,6 +29,7 @@ def _config(**kw):
 def _train(cfg, out, **kw):
     kw.setdefault("progress", False)
     kw.setdefault("plot", False)
+    kw.setdefault("programs", PROGRAMS)
     return runs.train(cfg, str(out), **kw)
 
 
@@ -104,6 +107,26 @@ def test_stopped_resumed_and_extended_runs_equal_one_long_run(tmp_path):
         _train(_config(iterations=2), tmp_path / "short", resume=True)
 
 
+def test_a_program_cache_serves_a_configuration_trained_again(tmp_path, monkeypatch):
+    """A configuration trained again with the same :class:`ProgramCache` is neither traced nor
+    compiled again and trains the same run; the cache keeps its most recently used entries."""
+    cache = runs.ProgramCache()
+    _train(_config(), tmp_path / "a", programs=cache)
+    _train(_config(), tmp_path / "b", programs=cache)
+    seconds = lambda name: json.load(open(tmp_path / name / "compile.json"))
+    assert seconds("a")["step"] > 0 and seconds("b")["init"] == seconds("b")["step"] == 0
+    computed = lambda name: [_computed(r) for r in runs.read_metrics(tmp_path / name)]
+    assert computed("a") == computed("b")
+    built = []
+    monkeypatch.setattr(runs.restore, "state_shapes", lambda config, *parts: built.append(config.iterations))
+    small = runs.ProgramCache(size=2)
+    for n in (1, 2, 1, 3, 1, 2):
+        small.shapes(_config(iterations=n), env=None)
+    assert built == [1, 2, 3, 2]  # 2 was evicted by 3 (1 was used more recently)
+    with pytest.raises(ValueError, match="size must be >= 1"):
+        runs.ProgramCache(size=0)
+
+
 def test_a_second_writer_is_refused(tmp_path):
     out = str(tmp_path / "run")
     os.makedirs(out)
@@ -157,7 +180,7 @@ def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, monkeypa
     monkeypatch.setattr(build, "make_init_step", poisoned)
     out = tmp_path / "nan"
     with pytest.raises(runs.TrainError, match="NaN/inf in training at iteration 2"):
-        _train(_config(), out, checkpoint_every=1)
+        _train(_config(), out, checkpoint_every=1, programs=None)  # not the shared programs: build it poisoned
     assert checkpoint.latest_step(str(out / "checkpoints")) == 1
     assert len(runs.read_metrics(out)) == 2  # the bad iteration's metrics are kept
 

@@ -41,8 +41,9 @@ def test_cli_trains_and_resumes_the_example_task(tmp_path, capsys):
     are tested on the toy task), and its folder holds what the README says."""
     out = str(tmp_path / "run")
     args = ["--env", TASK, "--preset", "smoke", "--env-option", "horizon=10", "--quiet", "--out", out]
-    assert cli.main(args + ["--iterations", "3", "--checkpoint-every", "1", "--stop-after", "2"]) == 0
-    assert cli.main(["--out", out, "--resume", "--quiet", "--no-plot"]) == 0
+    programs = runs.ProgramCache()  # the resume reuses the first call's programs
+    assert cli.main(args + ["--iterations", "3", "--checkpoint-every", "1", "--stop-after", "2"], programs) == 0
+    assert cli.main(["--out", out, "--resume", "--quiet", "--no-plot"], programs) == 0
     rows = runs.read_metrics(out)
     assert [r["iteration"] for r in rows] == [1, 2, 3] and rows[-1]["learner_final_distance"] is not None
     assert runs.read_run_config(out)["config"]["env"] == TASK
@@ -62,7 +63,8 @@ def test_python_api_with_an_own_learner(tmp_path):
 
     env = envs.make(TASK, horizon=10)
     learner = check_learner(QuadraticLearner(env.observation_size, env.action_low, env.action_high))
-    cfg = make_config(env=TASK, preset="smoke", iterations=2, eval_supervisor_every=0)
+    # no evaluations: the learner acts in every collection rollout (one MJX program fewer)
+    cfg = make_config(env=TASK, preset="smoke", iterations=2, eval_every=0, eval_supervisor_every=0)
     assert make_fit(cfg, env, learner=learner).learner is learner
     out = str(tmp_path / "s{seed}")
     runs.train(cfg, out, seeds=[0, 1], learner=learner, progress=False, plot=False, checkpoint_every=2)

@@ -233,7 +233,8 @@ def test_planner_scores_the_goal_it_was_given_not_a_predicted_one(reacher):
 
     cfg = PlannerConfig(horizon=4, num_particles=2, cem=CEMConfig(population=8, elites=2, iterations=1))
     planner = make_planner(reacher, cfg)
-    obs = reacher.reset(jax.random.key(3)).obs
+    # an observation (arm angles, goal, arm velocities) without the physics: nothing here steps it
+    obs = jnp.concatenate([jnp.linspace(-0.5, 0.5, 7), jnp.array([0.1, -0.4, 0.3]), jnp.zeros(7)])
     seqs = 0.5 * jax.random.normal(jax.random.key(4), (3, cfg.horizon, reacher.action_size))
     cheating = planner.score(DynamicsModel(predict=goal_to_arm, params=()), obs, seqs, jax.random.key(0))
     truthful = planner.score(DynamicsModel(predict=honest, params=()), obs, seqs, jax.random.key(0))

@@ -361,7 +361,7 @@ def test_fitjax_runs_exports_them():
     names = set(ast.literal_eval(exported))
     new = {"RunFolderError", "LOCK_FILE", "lock_run", "prepare_run_dir", "read_run_config", "repair_metrics"}
     assert new | {"write_json_atomic"} <= names
-    elsewhere = {"restore_run", "frozen_from_run", "train", "TrainError", "seed_folders"}
+    elsewhere = {"restore_run", "frozen_from_run", "train", "TrainError", "seed_folders", "ProgramCache"}
     assert all(hasattr(folder, name) for name in names - elsewhere)
 
 

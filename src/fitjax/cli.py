@@ -247,8 +247,8 @@ def regret_finisher(states_per_iteration: int | None):
     return finish
 
 
-def run(args) -> int:
-    """One ``train.py`` invocation."""
+def run(args, programs=None) -> int:
+    """One ``train.py`` invocation (``programs``: as :func:`main`'s)."""
     loggers.require(args.logger)
     saved = _resume_base(args) if args.resume else None
     cfg = config_from_args(args, saved)
@@ -288,18 +288,21 @@ def run(args) -> int:
         callbacks=[print_iteration] if args.quiet else [],
         on_finish=[regret_finisher(args.regret_states)] if args.regret else [],
         echo=print,
+        programs=programs,
     )
     return 0
 
 
-def main(argv=None) -> int:
-    """``train.py`` / ``fitjax-train``: configure the CPU, parse the flags, train."""
+def main(argv=None, programs=None) -> int:
+    """``train.py`` / ``fitjax-train``: configure the CPU, parse the flags, train. ``programs``: a
+    :class:`fitjax.runs.ProgramCache` that calls of one process share (a script calling
+    ``main`` for several runs of one configuration)."""
     from fitjax.cpu import configure_cpu
 
     args = build_parser().parse_args(argv)
     configure_cpu()
     try:
-        return run(args)
+        return run(args, programs)
     except (
         TrainError,
         ValueError,

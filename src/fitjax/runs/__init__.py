@@ -6,7 +6,7 @@ The run-folder functions are re-exported here (``runs.read_metrics(run_dir)``); 
 in :mod:`fitjax.runs.checkpoint`, :mod:`fitjax.runs.restore`, :mod:`fitjax.runs.loggers` and
 :mod:`fitjax.runs.plotting`."""
 
-from fitjax.runs.driver import TrainError, seed_folders, train
+from fitjax.runs.driver import ProgramCache, TrainError, seed_folders, train
 from fitjax.runs.folder import (
     CHECKPOINT_DIR,
     CONFIG_FILE,
@@ -41,6 +41,7 @@ from fitjax.runs.restore import frozen_from_run, restore_run
 
 __all__ = [
     "frozen_from_run",
+    "ProgramCache",
     "TrainError",
     "seed_folders",
     "train",

@@ -13,12 +13,14 @@ a metrics row cut off by a crash is dropped on resume, as a corrupt checkpoint i
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures
 import contextlib
 import dataclasses
 import json
 import os
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -160,22 +162,93 @@ def _placed(compiled, arg):
     return compiled(jax.device_put(arg, compiled.input_shardings[0][0]))
 
 
-class _Program:
-    """The algorithm's functions, vmapped over seeds when there are several, compiled once."""
+class _Functions:
+    """An algorithm's functions, vmapped over seeds when there are several, with each one's
+    executable once compiled (kept by a :class:`ProgramCache`)."""
 
     def __init__(self, algorithm, num_seeds: int):
         self.batched = num_seeds > 1
         self.num_seeds = num_seeds
         wrap = (lambda f: jax.jit(jax.vmap(f))) if self.batched else jax.jit
-        self._init = wrap(algorithm.init)
+        self.init = wrap(algorithm.init)
         # One seed's state shapes, from the trace of the init that compile() lowers (tracing
         # a task's physics costs seconds: trace it once).
         keys = jax.ShapeDtypeStruct((num_seeds, 2) if self.batched else (2,), jnp.uint32)
-        like = jax.eval_shape(self._init, keys)
+        like = jax.eval_shape(self.init, keys)
         unbatch = lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype, weak_type=x.weak_type)
-        self._like = jax.tree.map(unbatch, like) if self.batched else like
-        self._step = wrap(algorithm.step)
-        self._evaluations = [(e, wrap(e.evaluate)) for e in algorithm.evaluations]
+        self.like = jax.tree.map(unbatch, like) if self.batched else like
+        self.step = wrap(algorithm.step)
+        self.evaluations = [(e, wrap(e.evaluate)) for e in algorithm.evaluations]
+        self.compiled: dict[str, Any] = {}
+
+
+class ProgramCache:
+    """Compiled programs kept between the :func:`train` calls of one process that are given it.
+
+    A script, notebook or test suite that trains a configuration again — a resume, an extension,
+    another set of as many seeds, the same run in another folder — then neither traces nor
+    compiles it again: ``train(..., programs=cache)``. An entry is keyed by the configuration,
+    the seed count and your own parts (by their hash: a frozen dataclass by value, another
+    object by identity); the ``size`` most recently used are kept. The cache holds traced
+    functions: after you change the code of a task, learner or supervisor, use a new cache."""
+
+    def __init__(self, size: int = 8):
+        if size < 1:
+            raise ValueError(f"ProgramCache size must be >= 1, got {size}")
+        self.size = size
+        self._functions: collections.OrderedDict[tuple, tuple[Any, Any, _Functions]] = collections.OrderedDict()
+        self._shapes: collections.OrderedDict[tuple, Any] = collections.OrderedDict()
+        self._lock = threading.Lock()
+
+    def _get(self, table, key, make):
+        try:
+            hash(key)
+        except TypeError:  # an unhashable part: nothing to key on
+            return make()
+        if key[0].supervisor_from:  # the frozen supervisor is read from a folder that may change
+            return make()
+        with self._lock:
+            if key in table:
+                table.move_to_end(key)
+                return table[key]
+        value = make()
+        with self._lock:
+            table[key] = value
+            while len(table) > self.size:
+                table.popitem(last=False)
+        return value
+
+    def functions(self, config: RunConfig, num_seeds: int, env, learner, supervisor, own_env: bool):
+        """``(env, algorithm, functions)`` for ``config``; ``env`` is the task built for
+        ``config`` (``own_env`` false: any build of it will do) or the user's object."""
+        key = (config, num_seeds, env if own_env else None, learner, supervisor)
+
+        def make():
+            built_env, algorithm = restore.build_algorithm(config, env, learner, supervisor)
+            return built_env, algorithm, _Functions(algorithm, num_seeds)
+
+        return self._get(self._functions, key, make)
+
+    def shapes(self, config: RunConfig, env, learner=None, supervisor=None):
+        """:func:`fitjax.runs.restore.state_shapes`, kept (a resume of an extended run asks for
+        each earlier length's, and tracing ``init`` traces the task's physics)."""
+        with self._lock:
+            for (cfg, _, _, own_learner, own_supervisor), (built_env, _, fns) in self._functions.items():
+                if built_env is env and (cfg, own_learner, own_supervisor) == (config, learner, supervisor):
+                    return fns.like  # a program of this configuration traced them
+        key = (config, env, learner, supervisor)
+        return self._get(self._shapes, key, lambda: restore.state_shapes(config, env, learner, supervisor))
+
+
+class _Program:
+    """One :func:`train` call's compiled programs: the functions' executables, compiled side by
+    side (or reused), and when each was ready."""
+
+    def __init__(self, functions: _Functions):
+        self.functions = functions
+        self.batched = functions.batched
+        self.num_seeds = functions.num_seeds
+        self._like = functions.like
         self.init = self.step = None
         self.evaluations: list = []
 
@@ -183,12 +256,14 @@ class _Program:
         """Start compiling ``init``, the step and each evaluation due in iterations
         ``start+1 .. stop`` from abstract shapes, side by side in background threads (XLA
         compiles outside the GIL): training starts once ``init`` and the step are ready, and an
-        evaluation due later compiles while the first iterations run."""
+        evaluation due later compiles while the first iterations run. An executable compiled by
+        an earlier call is reused (0 compile seconds)."""
+        fns = self.functions
         batch = lambda x: jax.ShapeDtypeStruct((self.num_seeds, *x.shape), x.dtype)
         like = jax.tree.map(batch, self._like) if self.batched else self._like
         key = jax.ShapeDtypeStruct((self.num_seeds, 2) if self.batched else (2,), jnp.uint32)
-        due = [(e, fn) for e, fn in self._evaluations if any(e.is_due(i, last) for i in range(start + 1, stop + 1))]
-        jobs = [("init", self._init, key), ("step", self._step, like)]
+        due = [(e, fn) for e, fn in fns.evaluations if any(e.is_due(i, last) for i in range(start + 1, stop + 1))]
+        jobs = [("init", fns.init, key), ("step", fns.step, like)]
         jobs += [(e.name, fn, like) for e, fn in due]
         self._seconds: dict[str, float] = {}
         self._order = [name for name, _, _ in jobs]
@@ -196,14 +271,17 @@ class _Program:
 
         def build(name, fn, args):
             t0 = time.perf_counter()
-            compiled = fn.lower(args).compile()
+            compiled = fns.compiled.get(name)
+            if compiled is None:
+                compiled = fns.compiled[name] = fn.lower(args).compile()
             self._seconds[name] = time.perf_counter() - t0
             self._ready[name] = time.perf_counter() - t_start
             return compiled
 
         self._ready: dict[str, float] = {}
         self._t_start = t_start
-        self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=max(1, min(len(jobs), os.cpu_count() or 1)))
+        todo = [job for job in jobs if job[0] not in fns.compiled]
+        self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=max(1, min(len(todo), os.cpu_count() or 1)))
         futures = {name: self._pool.submit(build, name, fn, args) for name, fn, args in jobs}
         self.init = lambda keys: _placed(futures["init"].result(), keys)
         self.step = lambda state: _placed(futures["step"].result(), state)
@@ -244,7 +322,7 @@ def _planned_start(runs: list[SeedFolder], resume: bool) -> int:
     return min(checkpoint.latest_step(r.checkpoint_dir) or 0 for r in runs)
 
 
-def _start_states(runs: list[SeedFolder], program: _Program, config, env, algorithm, resume: bool, parts, say):
+def _start_states(runs: list[SeedFolder], program: _Program, config, env, resume: bool, parts, shapes, say):
     """The states to continue from: fresh, or each folder's newest checkpoint that restores."""
     keys = np.stack([np.asarray(jax.random.PRNGKey(r.seed)) for r in runs])
     fresh = program.init(keys if program.batched else keys[0])
@@ -259,7 +337,7 @@ def _start_states(runs: list[SeedFolder], program: _Program, config, env, algori
             states.append(_index(fresh, i) if program.batched else fresh)
             continue
         state, run.start, skipped = restore.restore_latest(
-            run.checkpoint_dir, config, env, run.previous_iterations, like=like, **parts
+            run.checkpoint_dir, config, env, run.previous_iterations, like=like, shapes=shapes, **parts
         )
         if skipped:
             say(checkpoint.describe_skipped(run.checkpoint_dir, skipped, run.start), err=True)
@@ -297,6 +375,7 @@ def train(
     plot: bool = True,
     on_finish: Sequence[Finisher] = (),
     echo: Callable[[str], None] | None = None,
+    programs: ProgramCache | None = None,
 ) -> list[dict[str, Any]]:
     """Train ``config`` for each of ``seeds`` into its run folder (:func:`seed_folders`), as one
     vmapped program; returns each seed's ``summary.json``.
@@ -306,7 +385,8 @@ def train(
     (default: built from ``config``). ``callbacks`` are called after every iteration with the
     iteration and one metrics row per seed, ``on_finish`` with each run folder and the config once
     the run has completed all its iterations. ``stop_after`` stops (with a checkpoint) after that
-    many iterations of this call. Errors about the run asked for raise :class:`TrainError`."""
+    many iterations of this call. ``programs``: a :class:`ProgramCache` to reuse the compiled
+    programs of earlier calls given it. Errors about the run asked for raise :class:`TrainError`."""
     say = _printer(echo, progress)
     seeds = [int(s) for s in seeds]
     if not seeds or len(set(seeds)) != len(seeds):
@@ -336,7 +416,9 @@ def train(
         else:
             for run in runs:
                 _plan_new(run, config, parts)
-        options = _Options(checkpoint_every, stop_after, (*callbacks,), logger, progress, plot, (*on_finish,), say)
+        options = _Options(
+            checkpoint_every, stop_after, (*callbacks,), logger, progress, plot, (*on_finish,), say, programs
+        )
         return _train_locked(config, runs, resume, env, learner, supervisor, parts, options)
 
 
@@ -362,6 +444,7 @@ class _Options:
     plot: bool
     on_finish: tuple
     say: Callable
+    programs: ProgramCache | None = None
 
     def stop(self, start: int, iterations: int) -> int:
         return iterations if self.stop_after is None else min(iterations, start + self.stop_after)
@@ -369,17 +452,19 @@ class _Options:
 
 def _train_locked(config, runs, resume, env, learner, supervisor, parts, options: _Options):
     say = options.say
-    env, algorithm = restore.build_algorithm(config, env, learner, supervisor)
+    programs = options.programs or ProgramCache(1)
+    env, _, functions = programs.functions(config, len(runs), env, learner, supervisor, "env" in parts)
     extending = [r for r in runs if r.previous_iterations and r.previous_iterations[-1] < config.iterations]
     for run in runs:  # an extension is recorded before any state changes
         if run in extending:
             _write_record(run, config, parts)
-    program = _Program(algorithm, len(runs))
+    program = _Program(functions)
     object_parts = {"learner": learner, "supervisor": supervisor}
     planned = _planned_start(runs, resume)
     program.compile(planned, options.stop(planned, config.iterations), config.iterations)
     try:
-        state = jax.block_until_ready(_start_states(runs, program, config, env, algorithm, resume, object_parts, say))
+        states = _start_states(runs, program, config, env, resume, object_parts, programs.shapes, say)
+        state = jax.block_until_ready(states)
         program.mark_started()
         start = runs[0].start
         if resume and start:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import jax
@@ -90,16 +90,24 @@ def grow_state(state: Any, like: Any) -> Any:
 
 
 def restore_latest(
-    ckpt_dir: str, config: RunConfig, env, previous_iterations: Sequence[int] = (), like: Any = None, **parts
+    ckpt_dir: str,
+    config: RunConfig,
+    env,
+    previous_iterations: Sequence[int] = (),
+    like: Any = None,
+    shapes: Callable[..., Any] = None,
+    **parts,
 ) -> tuple[Any, int, list[tuple[int, str]]]:
     """``(state, step, skipped)`` like :func:`fitjax.runs.checkpoint.restore_latest_valid` for a run
     now configured as ``config``: each checkpoint (newest first) is tried with ``config``'s shapes
     and then with those of the run's earlier iteration counts ``previous_iterations``
     (config.json's ``extended_from``), and the state restored is grown to ``config``. ``parts``:
-    the run's own ``learner`` / ``supervisor``, if it was trained with them."""
-    like = state_shapes(config, env, **parts) if like is None else like
+    the run's own ``learner`` / ``supervisor``, if it was trained with them. ``shapes``: computes
+    a configuration's state shapes (default :func:`state_shapes`)."""
+    shapes = state_shapes if shapes is None else shapes
+    like = shapes(config, env, **parts) if like is None else like
     earlier = [
-        state_shapes(dataclasses.replace(config, iterations=n), env, **parts)
+        shapes(dataclasses.replace(config, iterations=n), env, **parts)
         for n in sorted(set(previous_iterations), reverse=True)
         if n < config.iterations
     ]

@@ -538,7 +538,7 @@ def render(out_dir: str, tasks: Iterable[str], seeds: Iterable[int]) -> dict:
 
 # ------------------------------------------------------------------------ running
 # Five vmapped PETS seeds take ~6 min an iteration on one core (Reacher, cpu preset): a job
-# stopped by the end of a session loses at most two iterations.
+# that is stopped (a killed process, a machine taken back) loses at most two iterations.
 CHECKPOINT_EVERY = 2
 SPLIT_EXIT = 3  # a job's seeds stand at different checkpoints: the study reruns them one per job
 

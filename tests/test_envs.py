@@ -681,3 +681,14 @@ def test_programs_share_one_trace_of_the_physics():
     del env
     gc.collect()
     assert ref() is None
+
+    class Unhashable(Counted):  # equality by value and no hash: no cache entry, its own methods
+        __eq__ = lambda self, other: isinstance(other, Unhashable) and self.horizon == other.horizon
+        __hash__ = None
+
+    plain = Unhashable(horizon=4)
+    assert physics(plain) == (plain.reset, plain.step)
+    traces.clear()
+    one, many = two_programs(plain)
+    assert dict(traces) == {"reset": 2, "step": 2}  # traced by each program
+    assert many.obs.shape == (3, 4, 2)

@@ -168,17 +168,33 @@ def _fake_run(folder, cfg, seed, finals, algorithm="2"):
             )
 
 
+def test_zero_action_baselines_are_kept_for_their_own_seeds_only(tmp_path, monkeypatch):
+    out = str(tmp_path)
+    cached = {"reacher": -150.0, "reacher_final_distance": 0.4, "seeds": [0, 1]}
+    with open(os.path.join(out, study.BASELINES_FILE), "w") as f:
+        json.dump(cached, f)
+    assert study.zero_action_baselines(out, ["reacher"], [1, 0]) == {"reacher": -150.0, "reacher_final_distance": 0.4}
+
+    def rollouts(task):
+        raise RuntimeError(f"computing the {task} baseline")
+
+    monkeypatch.setattr(study.envs, "make", rollouts)
+    with pytest.raises(RuntimeError, match="computing the reacher baseline"):
+        study.zero_action_baselines(out, ["reacher"], [0, 1, 2])  # other seeds: computed again
+
+
 def test_render_table_figures_and_summary(tmp_path):
     out = str(tmp_path / "table1")
     os.makedirs(out)
     with open(os.path.join(out, study.BASELINES_FILE), "w") as f:  # no MJX rollouts in this test
-        json.dump({"reacher": -150.0, "pusher": -120.0, "reacher_final_distance": 0.4, "pusher_final_distance": 0.3}, f)
+        baselines = {"reacher": -150.0, "pusher": -120.0, "reacher_final_distance": 0.4, "pusher_final_distance": 0.3}
+        json.dump({**baselines, "seeds": [0, 1]}, f)  # the seeds of the cells below
     for seed, (learner_ret, pets_ret) in enumerate([(-40.0, -50.0), (-44.0, -46.0)]):
         _fake_cell(out, "reacher", "fit", "linear", seed, {"learner": learner_ret, "supervisor": -60.0})
         _fake_cell(out, "reacher", "pets", None, seed, {"pets": pets_ret})
     _fake_cell(out, "pusher", "fit", "linear", 0, {"learner": -90.0, "supervisor": -95.0})
     _fake_cell(out, "pusher", "pets", None, 0, {"pets": -60.0})
-    result = study.render(out, ["reacher", "pusher"], [0, 1])
+    result = study.render(out, ["reacher", "pusher"], [5])  # the baselines average the cells' seeds
     assert result["cells"] == result["finished"] == 6
     table = open(os.path.join(out, "table1.md")).read()
     # Reacher linear: every column on the 3 goals all cells share: the learner -41, -45 over
@@ -212,7 +228,8 @@ def test_versions_are_never_mixed_in_one_row(tmp_path):
     out = str(tmp_path / "t")
     os.makedirs(out)
     with open(os.path.join(out, study.BASELINES_FILE), "w") as f:
-        json.dump({"reacher": -150.0, "pusher": -120.0, "reacher_final_distance": 0.4, "pusher_final_distance": 0.3}, f)
+        baselines = {"reacher": -150.0, "pusher": -120.0, "reacher_final_distance": 0.4, "pusher_final_distance": 0.3}
+        json.dump({**baselines, "seeds": [0, 1]}, f)  # the seeds of the cells below
     _fake_cell(out, "reacher", "fit", "linear", 0, {"learner": -40.0, "supervisor": -50.0})
     _fake_cell(out, "reacher", "pets", None, 0, {"pets": -50.0})
     _fake_cell(out, "reacher", "fit", "linear", 1, {"learner": -30.0, "supervisor": -50.0}, algorithm="3")

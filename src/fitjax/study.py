@@ -488,9 +488,12 @@ def render_figures(cells: list[dict], out_dir: str, baselines: dict) -> list[str
 def zero_action_baselines(out_dir: str, tasks: Iterable[str], seeds: Iterable[int], episodes: int = 5) -> dict:
     """Mean zero-action return (``task``) and final goal distance (``task + DISTANCE_SUFFIX``;
     on Pusher the unpushed object's distance) on each seed's evaluation episodes, cached in
-    baselines.json."""
+    baselines.json with the seeds they average (other seeds: computed again)."""
+    seeds = sorted(int(s) for s in seeds)
     path = os.path.join(out_dir, BASELINES_FILE)
     cached = _read_json(path) if os.path.exists(path) else {}
+    if cached.get("seeds") != seeds:
+        cached = {"seeds": seeds}
     missing = [t for t in tasks if t not in cached or t + DISTANCE_SUFFIX not in cached]
     if missing:
         import jax
@@ -513,7 +516,7 @@ def zero_action_baselines(out_dir: str, tasks: Iterable[str], seeds: Iterable[in
         os.makedirs(out_dir, exist_ok=True)
         with open(path, "w") as f:
             json.dump(cached, f, indent=2, sort_keys=True)
-    return cached
+    return {k: v for k, v in cached.items() if k != "seeds"}
 
 
 def render(out_dir: str, tasks: Iterable[str], seeds: Iterable[int]) -> dict:
@@ -527,6 +530,7 @@ def render(out_dir: str, tasks: Iterable[str], seeds: Iterable[int]) -> dict:
                 cells.append(cell)
     rows = table1.table_rows(cells)
     os.makedirs(out_dir, exist_ok=True)
+    seeds = sorted({int(c["seed"]) for c in cells}) or list(seeds)  # the seeds the table holds
     baselines = zero_action_baselines(out_dir, [t for t in tasks if t in ("reacher", "pusher")] or list(tasks), seeds)
     with open(os.path.join(out_dir, "table1.md"), "w") as f:
         f.write(table1.render_table(rows, cells, baselines))

@@ -413,3 +413,14 @@ def test_study_runs_resumes_and_skips(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "cartpole-fit-linear-s1: its run folder had finished" in text and "resuming" not in text
     assert os.path.exists(os.path.join(out, "cartpole-fit-linear-s1", "summary.json"))
+
+
+def test_the_committed_5_seed_table_is_its_cells_rendered(tmp_path):
+    """benchmarks/results/table1/table1.md is what the study renders from the cells committed beside it."""
+    committed = os.path.join(os.path.dirname(__file__), "..", "benchmarks", "results", "table1")
+    out = str(tmp_path / "table1")
+    shutil.copytree(committed, out)
+    tasks = sorted({name.split("-")[0] for name in os.listdir(out) if os.path.isdir(os.path.join(out, name))})
+    study.render(out, tasks, range(5))
+    with open(os.path.join(committed, "table1.md"), encoding="utf-8") as f, open(os.path.join(out, "table1.md")) as g:
+        assert g.read() == f.read()

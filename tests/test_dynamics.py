@@ -130,9 +130,10 @@ def test_swish_matches_x_sigmoid_x():
     x = np.linspace(-60.0, 60.0, 24001)
     want = x / (1.0 + np.exp(-x))
     got = np.asarray(swish(jnp.asarray(x, jnp.float32)))
-    # Absolute float32 resolution: far left, sigmoid is 1/2 + tanh/2 rounded near 0.
-    np.testing.assert_allclose(got, want, rtol=1e-5, atol=2e-6)
-    np.testing.assert_allclose(got, np.asarray(jax.nn.swish(jnp.asarray(x, jnp.float32))), rtol=1e-5, atol=2e-6)
+    # Absolute float32 resolution: far left, sigmoid is 1/2 + tanh/2 rounded near 0, and XLA's
+    # tanh may be a few ulp from -1 there (at optimisation level 0, swish(-40) is 3.6e-6 off).
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=5e-6)
+    np.testing.assert_allclose(got, np.asarray(jax.nn.swish(jnp.asarray(x, jnp.float32))), rtol=1e-5, atol=5e-6)
     g = jax.vmap(jax.grad(swish))(jnp.asarray(x, jnp.float32))
     s = 1.0 / (1.0 + np.exp(-x))
     np.testing.assert_allclose(np.asarray(g), s * (1 + x * (1 - s)), rtol=1e-4, atol=1e-5)

@@ -114,9 +114,10 @@ def test_regret_of_a_fit_run(short_env, fit_run):
     assert r["iterations"] == 3 and r["n"] == [1, 2, 3] and len(r["regret"]) == 3
     # Regret_n = sum_{i<=n} l_i(theta_i) - min_theta sum_{i<=n} l_i(theta)
     np.testing.assert_allclose(r["regret"], np.cumsum(r["loss_theta_i"]) - r["hindsight_loss"], rtol=1e-5, atol=1e-5)
-    # psi_N is the supervisor that labelled S_N, with the same keys: f_N is exactly 0, while
-    # psi_N labelling the same states with other keys is not (CEM and TS-inf are random)
-    assert r["supervisor_convergence"][-1] == 0.0
+    # psi_N is the supervisor that labelled S_N, with the same keys: f_N is 0 up to the rounding
+    # of another compiled program, while psi_N labelling the same states with other keys (the
+    # label-noise floor) is not (CEM and TS-inf are random)
+    assert r["supervisor_convergence"][-1] <= 1e-5 * r["label_noise_floor"][-1]
     assert np.all(np.asarray(r["label_noise_floor"]) > 0)
     assert np.all(np.isfinite(r["supervisor_convergence"]))
     assert "applicable" in r["theorem1"] and r["theorem1"]["reason"]

@@ -489,7 +489,9 @@ def test_regret_of_a_pets_supervised_run():
     sup = algorithm.supervisor
     r = _regret(cfg, state)
     assert r["n"] == [1, 2] and "theorem1" not in r  # the MLP's hindsight is trained
-    assert r["supervisor_convergence"][-1] == 0.0 and r["supervisor_convergence"][0] > 0.0
+    # f_N: 0 up to the rounding of another compiled program; other keys (the floor) are not
+    assert r["supervisor_convergence"][-1] <= 1e-5 * r["label_noise_floor"][-1]
+    assert r["supervisor_convergence"][0] > 0.0
     assert np.all(np.asarray(r["label_noise_floor"]) > 0)
     first_leaf = lambda s: jax.tree.leaves(s.ensemble.params)[0]
     assert not np.allclose(first_leaf(state.labeller), first_leaf(state.supervisor))

@@ -16,6 +16,23 @@ from fitjax.analysis import table1
 from fitjax.runs import checkpoint
 
 
+@pytest.fixture
+def no_task_builds(monkeypatch):
+    """The test renders from the baselines it wrote: building a task (for zero-action rollouts) fails it."""
+
+    def refuse(name, *args, **kwargs):
+        raise AssertionError(f"the test built task {name!r}: its baselines.json was not used")
+
+    monkeypatch.setattr(study.envs, "make", refuse)
+
+
+def _write_baselines(out, values, seeds=(0, 1), episodes=5):
+    """baselines.json holding ``values[task] = (return, final distance)`` for every seed."""
+    per_seed = {t: {str(s): {"return": r, "final_distance": d} for s in seeds} for t, (r, d) in values.items()}
+    with open(os.path.join(out, study.BASELINES_FILE), "w") as f:
+        json.dump({"episodes": episodes, "per_seed": per_seed}, f)
+
+
 def test_cells_of_the_full_study():
     cells = study.make_cells(["reacher", "pusher"], ["linear", "mlp"], [0, 1, 2])
     names = [c.name for c in cells]
@@ -168,27 +185,30 @@ def _fake_run(folder, cfg, seed, finals, algorithm="2"):
             )
 
 
-def test_zero_action_baselines_are_kept_for_their_own_seeds_only(tmp_path, monkeypatch):
+def test_zero_action_baselines_are_cached_per_seed(tmp_path, monkeypatch):
     out = str(tmp_path)
-    cached = {"reacher": -150.0, "reacher_final_distance": 0.4, "seeds": [0, 1]}
+    per_seed = {"0": {"return": -150.0, "final_distance": 0.4}, "1": {"return": -130.0, "final_distance": 0.25}}
     with open(os.path.join(out, study.BASELINES_FILE), "w") as f:
-        json.dump(cached, f)
-    assert study.zero_action_baselines(out, ["reacher"], [1, 0]) == {"reacher": -150.0, "reacher_final_distance": 0.4}
+        json.dump({"episodes": 5, "per_seed": {"reacher": per_seed}}, f)
+    assert study.zero_action_baselines(out, ["reacher"], [1, 0]) == {"reacher": -140.0, "reacher_final_distance": 0.325}
+    assert study.zero_action_baselines(out, ["reacher"], [1]) == {"reacher": -130.0, "reacher_final_distance": 0.25}
 
     def rollouts(task):
         raise RuntimeError(f"computing the {task} baseline")
 
     monkeypatch.setattr(study.envs, "make", rollouts)
     with pytest.raises(RuntimeError, match="computing the reacher baseline"):
-        study.zero_action_baselines(out, ["reacher"], [0, 1, 2])  # other seeds: computed again
+        study.zero_action_baselines(out, ["reacher"], [0, 1, 2])  # a new seed: computed
+    with pytest.raises(RuntimeError, match="computing the reacher baseline"):
+        study.zero_action_baselines(out, ["reacher"], [0, 1], episodes=20)  # other episodes: computed again
+    with pytest.raises(ValueError, match="at least one seed"):
+        study.zero_action_baselines(out, ["reacher"], [])
 
 
-def test_render_table_figures_and_summary(tmp_path):
+def test_render_table_figures_and_summary(tmp_path, no_task_builds):
     out = str(tmp_path / "table1")
     os.makedirs(out)
-    with open(os.path.join(out, study.BASELINES_FILE), "w") as f:  # no MJX rollouts in this test
-        baselines = {"reacher": -150.0, "pusher": -120.0, "reacher_final_distance": 0.4, "pusher_final_distance": 0.3}
-        json.dump({**baselines, "seeds": [0, 1]}, f)  # the seeds of the cells below
+    _write_baselines(out, {"reacher": (-150.0, 0.4), "pusher": (-120.0, 0.3)})  # for the cells' seeds
     for seed, (learner_ret, pets_ret) in enumerate([(-40.0, -50.0), (-44.0, -46.0)]):
         _fake_cell(out, "reacher", "fit", "linear", seed, {"learner": learner_ret, "supervisor": -60.0})
         _fake_cell(out, "reacher", "pets", None, seed, {"pets": pets_ret})
@@ -224,12 +244,10 @@ def test_render_table_figures_and_summary(tmp_path):
         assert text.index("| reacher | linear") < text.index("| pusher | linear")
 
 
-def test_versions_are_never_mixed_in_one_row(tmp_path):
+def test_versions_are_never_mixed_in_one_row(tmp_path, no_task_builds):
     out = str(tmp_path / "t")
     os.makedirs(out)
-    with open(os.path.join(out, study.BASELINES_FILE), "w") as f:
-        baselines = {"reacher": -150.0, "pusher": -120.0, "reacher_final_distance": 0.4, "pusher_final_distance": 0.3}
-        json.dump({**baselines, "seeds": [0, 1]}, f)  # the seeds of the cells below
+    _write_baselines(out, {"reacher": (-150.0, 0.4), "pusher": (-120.0, 0.3)})  # for the cells' seeds
     _fake_cell(out, "reacher", "fit", "linear", 0, {"learner": -40.0, "supervisor": -50.0})
     _fake_cell(out, "reacher", "pets", None, 0, {"pets": -50.0})
     _fake_cell(out, "reacher", "fit", "linear", 1, {"learner": -30.0, "supervisor": -50.0}, algorithm="3")
@@ -245,11 +263,10 @@ def test_versions_are_never_mixed_in_one_row(tmp_path):
     assert sorted(c["name"] for c in drawn) == ["reacher-fit-linear-s0", "reacher-pets-s0"]
 
 
-def test_the_ratio_compares_matched_seeds_only(tmp_path):
+def test_the_ratio_compares_matched_seeds_only(tmp_path, no_task_builds):
     out = str(tmp_path / "t")
     os.makedirs(out)
-    with open(os.path.join(out, study.BASELINES_FILE), "w") as f:
-        json.dump({"reacher": -150.0, "reacher_final_distance": 0.4}, f)
+    _write_baselines(out, {"reacher": (-150.0, 0.4)})
     _fake_cell(out, "reacher", "fit", "linear", 0, {"learner": -40.0, "supervisor": -50.0})
     _fake_cell(out, "reacher", "fit", "linear", 1, {"learner": -20.0, "supervisor": -50.0})
     _fake_cell(out, "reacher", "pets", None, 0, {"pets": -50.0})
@@ -313,11 +330,10 @@ def _fake_train(config, out_dir, *, seeds, resume, on_finish, **kwargs):
 
 
 @pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning")  # the forked jobs run no JAX
-def test_jobs_run_split_and_fail_without_stopping_the_study(tmp_path, capsys):
+def test_jobs_run_split_and_fail_without_stopping_the_study(tmp_path, no_task_builds, capsys):
     out, runs_dir = str(tmp_path / "out"), str(tmp_path / "runs")
     os.makedirs(out)
-    with open(os.path.join(out, study.BASELINES_FILE), "w") as f:  # no MJX rollouts in this test
-        json.dump({"reacher": -150.0, "reacher_final_distance": 0.4}, f)
+    _write_baselines(out, {"reacher": (-150.0, 0.4)})
     cells = study.make_cells(["reacher"], ["linear"], [0, 1])
     for cell in cells[::2]:  # both FIT seeds were started: the job resumes them together
         _saved_run(runs_dir, cell)
@@ -415,7 +431,7 @@ def test_study_runs_resumes_and_skips(tmp_path, capsys):
     assert os.path.exists(os.path.join(out, "cartpole-fit-linear-s1", "summary.json"))
 
 
-def test_the_committed_5_seed_table_is_its_cells_rendered(tmp_path):
+def test_the_committed_5_seed_table_is_its_cells_rendered(tmp_path, no_task_builds):
     """benchmarks/results/table1/table1.md is what the study renders from the cells committed beside it."""
     committed = os.path.join(os.path.dirname(__file__), "..", "benchmarks", "results", "table1")
     out = str(tmp_path / "table1")

@@ -487,36 +487,45 @@ def render_figures(cells: list[dict], out_dir: str, baselines: dict) -> list[str
 
 def zero_action_baselines(out_dir: str, tasks: Iterable[str], seeds: Iterable[int], episodes: int = 5) -> dict:
     """Mean zero-action return (``task``) and final goal distance (``task + DISTANCE_SUFFIX``;
-    on Pusher the unpushed object's distance) on each seed's evaluation episodes, cached in
-    baselines.json with the seeds they average (other seeds: computed again)."""
-    seeds = sorted(int(s) for s in seeds)
+    on Pusher the unpushed object's distance) over ``seeds``' evaluation episodes. Each seed's
+    values are cached in baselines.json, so a table that gains a seed computes that seed only."""
+    seeds = sorted({int(s) for s in seeds})
+    if not seeds:
+        raise ValueError("zero-action baselines need at least one seed")
     path = os.path.join(out_dir, BASELINES_FILE)
     cached = _read_json(path) if os.path.exists(path) else {}
-    if cached.get("seeds") != seeds:
-        cached = {"seeds": seeds}
-    missing = [t for t in tasks if t not in cached or t + DISTANCE_SUFFIX not in cached]
-    if missing:
+    if cached.get("episodes") != episodes or not isinstance(cached.get("per_seed"), dict):
+        cached = {"episodes": episodes, "per_seed": {}}  # another protocol, or the file of an older layout
+    per_seed = cached["per_seed"]
+    missing = {t: [s for s in seeds if str(s) not in per_seed.get(t, {})] for t in tasks}
+    if any(missing.values()):
         import jax
         import jax.numpy as jnp
 
-        for task in missing:
+        for task, todo in missing.items():
+            if not todo:
+                continue
             env = envs.make(task)
             zero = lambda p, obs, k, a=env.action_size: jnp.zeros((a,), jnp.float32)
-            returns, distances = [], []
             episodes_of = jax.jit(
                 lambda r, env=env, zero=zero: evaluation.policy_episodes(env, zero, None, r, jax.random.PRNGKey(0))
             )
-            for seed in seeds:
+            for seed in todo:
                 resets = evaluation.reset_keys(evaluation.evaluation_key(jax.random.PRNGKey(seed)), episodes)
                 traj = episodes_of(resets)
-                returns.append(float(traj.returns.mean()))
-                distances.append(float(env.goal_distance(traj.next_obs[:, -1]).mean()))
-            cached[task] = sum(returns) / len(returns)
-            cached[task + DISTANCE_SUFFIX] = sum(distances) / len(distances)
+                per_seed.setdefault(task, {})[str(seed)] = {
+                    "return": float(traj.returns.mean()),
+                    "final_distance": float(env.goal_distance(traj.next_obs[:, -1]).mean()),
+                }
         os.makedirs(out_dir, exist_ok=True)
         with open(path, "w") as f:
             json.dump(cached, f, indent=2, sort_keys=True)
-    return {k: v for k, v in cached.items() if k != "seeds"}
+    baselines = {}
+    for task in tasks:
+        values = [per_seed[task][str(s)] for s in seeds]
+        baselines[task] = sum(v["return"] for v in values) / len(values)
+        baselines[task + DISTANCE_SUFFIX] = sum(v["final_distance"] for v in values) / len(values)
+    return baselines
 
 
 def render(out_dir: str, tasks: Iterable[str], seeds: Iterable[int]) -> dict:

@@ -196,7 +196,7 @@ class ProgramCache:
         if size < 1:
             raise ValueError(f"ProgramCache size must be >= 1, got {size}")
         self.size = size
-        self._functions: collections.OrderedDict[tuple, tuple[Any, Any, _Functions]] = collections.OrderedDict()
+        self._functions: collections.OrderedDict[tuple, tuple[Any, _Functions]] = collections.OrderedDict()
         self._shapes: collections.OrderedDict[tuple, Any] = collections.OrderedDict()
         self._lock = threading.Lock()
 
@@ -219,13 +219,13 @@ class ProgramCache:
         return value
 
     def functions(self, config: RunConfig, num_seeds: int, env, learner, supervisor, own_env: bool):
-        """``(env, algorithm, functions)`` for ``config``; ``env`` is the task built for
+        """``(env, functions)`` for ``config``; ``env`` is the task built for
         ``config`` (``own_env`` false: any build of it will do) or the user's object."""
         key = (config, num_seeds, env if own_env else None, learner, supervisor)
 
         def make():
             built_env, algorithm = restore.build_algorithm(config, env, learner, supervisor)
-            return built_env, algorithm, _Functions(algorithm, num_seeds)
+            return built_env, _Functions(algorithm, num_seeds)
 
         return self._get(self._functions, key, make)
 
@@ -233,7 +233,7 @@ class ProgramCache:
         """:func:`fitjax.runs.restore.state_shapes`, kept (a resume of an extended run asks for
         each earlier length's, and tracing ``init`` traces the task's physics)."""
         with self._lock:
-            for (cfg, _, _, own_learner, own_supervisor), (built_env, _, fns) in self._functions.items():
+            for (cfg, _, _, own_learner, own_supervisor), (built_env, fns) in self._functions.items():
                 if built_env is env and (cfg, own_learner, own_supervisor) == (config, learner, supervisor):
                     return fns.like  # a program of this configuration traced them
         key = (config, env, learner, supervisor)
@@ -453,7 +453,7 @@ class _Options:
 def _train_locked(config, runs, resume, env, learner, supervisor, parts, options: _Options):
     say = options.say
     programs = options.programs or ProgramCache(1)
-    env, _, functions = programs.functions(config, len(runs), env, learner, supervisor, "env" in parts)
+    env, functions = programs.functions(config, len(runs), env, learner, supervisor, "env" in parts)
     extending = [r for r in runs if r.previous_iterations and r.previous_iterations[-1] < config.iterations]
     for run in runs:  # an extension is recorded before any state changes
         if run in extending:

@@ -95,7 +95,7 @@ def restore_latest(
     env,
     previous_iterations: Sequence[int] = (),
     like: Any = None,
-    shapes: Callable[..., Any] = None,
+    shapes: Callable[..., Any] | None = None,
     **parts,
 ) -> tuple[Any, int, list[tuple[int, str]]]:
     """``(state, step, skipped)`` like :func:`fitjax.runs.checkpoint.restore_latest_valid` for a run

@@ -6,10 +6,10 @@ import fitjax
 
 # Before any test touches JAX: XLA CPU flags and the persistent compilation cache. The tests
 # compile many small programs and run each briefly, so they compile at XLA's backend
-# optimisation level 1 instead of the default 3 (docs/decisions.md, "Tests compile at level 1").
+# optimisation level 0 instead of the default 3 (docs/decisions.md, "Tests compile at level 0").
 # Float results may differ from level 3 in rounding, so no test compares against numbers
 # computed at another level; FITJAX_TEST_XLA_OPTIMIZATION=3 runs the suite at the default.
-_LEVEL = os.environ.get("FITJAX_TEST_XLA_OPTIMIZATION", "1")
+_LEVEL = os.environ.get("FITJAX_TEST_XLA_OPTIMIZATION", "0")
 if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} --xla_backend_optimization_level={_LEVEL}".strip()
 fitjax.configure_cpu(os.environ.get("FITJAX_CACHE_DIR", os.path.join(os.path.dirname(__file__), "..", ".jax_cache")))

@@ -106,6 +106,12 @@ def test_scan_equals_repeated_steps(fit_run):
     )
 
 
+def _assert_final_supervisor_agrees(regret):
+    """f_N, psi_N relabelling S_N with S_N's keys, is 0 up to the rounding of another compiled
+    program: far below the label-noise floor (the same states relabelled with other keys)."""
+    assert regret["supervisor_convergence"][-1] <= 1e-5 * regret["label_noise_floor"][-1]
+
+
 def test_regret_of_a_fit_run(short_env, fit_run):
     from fitjax.analysis.run_regret import compute_regret
 
@@ -114,10 +120,9 @@ def test_regret_of_a_fit_run(short_env, fit_run):
     assert r["iterations"] == 3 and r["n"] == [1, 2, 3] and len(r["regret"]) == 3
     # Regret_n = sum_{i<=n} l_i(theta_i) - min_theta sum_{i<=n} l_i(theta)
     np.testing.assert_allclose(r["regret"], np.cumsum(r["loss_theta_i"]) - r["hindsight_loss"], rtol=1e-5, atol=1e-5)
-    # psi_N is the supervisor that labelled S_N, with the same keys: f_N is 0 up to the rounding
-    # of another compiled program, while psi_N labelling the same states with other keys (the
-    # label-noise floor) is not (CEM and TS-inf are random)
-    assert r["supervisor_convergence"][-1] <= 1e-5 * r["label_noise_floor"][-1]
+    # psi_N is the supervisor that labelled S_N, with the same keys, while psi_N labelling the
+    # same states with other keys (the label-noise floor) is not (CEM and TS-inf are random)
+    _assert_final_supervisor_agrees(r)
     assert np.all(np.asarray(r["label_noise_floor"]) > 0)
     assert np.all(np.isfinite(r["supervisor_convergence"]))
     assert "applicable" in r["theorem1"] and r["theorem1"]["reason"]
@@ -138,7 +143,7 @@ def test_regret_of_a_fit_run(short_env, fit_run):
 )
 def test_warm_started_labels_and_their_regret(short_env, fit_run, start, take):
     # Labels planned from the learner's actions (or MPC's shifted plan along the trajectory):
-    # the final supervisor relabels each state with the same start and keys, so f_N == 0.
+    # the final supervisor relabels each state with the same start and keys, so f_N is 0.
     from fitjax.analysis.run_regret import compute_regret
 
     planner = dataclasses.replace(
@@ -155,7 +160,7 @@ def test_warm_started_labels_and_their_regret(short_env, fit_run, start, take):
         state, metrics = step(state)
     assert not bool(metrics["nonfinite"])
     r = compute_regret(cfg, short_env, state, jax.random.PRNGKey(0), states_per_iteration=take)
-    assert r["supervisor_convergence"][-1] == 0.0
+    _assert_final_supervisor_agrees(r)
     assert r["supervisor_convergence"][0] > 0.0
     # the start matters: from scratch the same supervisor gives other labels
     scratch = fit_run["state"].dagger.data["label"][:HORIZON]
@@ -336,7 +341,7 @@ def test_label_schedule_follows_the_label_learner_gap(short_env):
     """``label_schedule_iterations``: the labels run the larger CEM budget until the
     label-learner gap first falls below ``label_schedule_gap``, then the labels' own for good, in
     one compiled step; always far equals labelling with that budget, and the regret's final
-    supervisor relabels S_N with the budget that labelled it (f_N == 0)."""
+    supervisor relabels S_N with the budget that labelled it (f_N is 0)."""
     from fitjax.analysis.run_regret import compute_regret
 
     def scheduled(gap):
@@ -363,9 +368,7 @@ def test_label_schedule_follows_the_label_learner_gap(short_env):
     rows = slice(0, expected.count(2) * HORIZON)
     np.testing.assert_allclose(switch.dagger.data["label"][rows], reference.dagger.data["label"][rows], atol=1e-5)
     # psi_N relabels S_N with the budget that labelled it, far (always_far) or near (switch)
-    assert (
-        compute_regret(scheduled(1e-9), short_env, always_far, jax.random.PRNGKey(0))["supervisor_convergence"][-1] == 0
-    )
+    _assert_final_supervisor_agrees(compute_regret(scheduled(1e-9), short_env, always_far, jax.random.PRNGKey(0)))
     assert not bool(switch.labeller.labelled_far)  # ... and compute_regret reads that from the labeller
 
     with pytest.raises(ValueError, match="label_schedule_iterations applies to FIT only"):

@@ -245,7 +245,7 @@ def test_planner_scores_the_goal_it_was_given_not_a_predicted_one(reacher):
     assert dist2 > 0.01  # the goal is far enough that a ~0 cost would be a cheat
 
 
-@pytest.mark.slow  # ~3-4 min on 2 CPU cores: MJX Reacher inside CEM compiles for 1-2.5 min
+@pytest.mark.slow  # ~8 min on one core at the tests' level 0: MJX Reacher inside CEM, compiled and run
 def test_mpc_with_perfect_model_solves_reacher():
     from fitjax import envs
     from fitjax.core.rollout import episode

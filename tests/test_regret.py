@@ -481,7 +481,7 @@ def test_regret_of_a_run_with_any_supervisor(gain_run):
 
 def test_regret_of_a_pets_supervised_run():
     """PETS: psi_N is the ensemble that labelled S_N, before the last update, and relabels S_N
-    with its planner and S_N's keys (f_N == 0), while other keys give other labels."""
+    with its planner and S_N's keys (f_N is 0), while other keys give other labels."""
     from fitjax.supervisor import row_keys
 
     cfg = _run_config(iterations=2, learner="mlp")

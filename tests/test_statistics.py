@@ -114,3 +114,19 @@ def test_stratified_bootstrap_resamples_within_strata():
     assert (iv.low, iv.estimate, iv.high) == (2.0, 2.0, 2.0)
     with pytest.raises(ValueError, match="at least one row"):
         S.stratified_bootstrap([np.ones(3), np.ones(0)], lambda s: 0.0)
+
+
+def test_a_bootstrap_interval_of_a_ratio_with_zero_denominators_is_open_ended():
+    """Resamples whose denominator is 0 give an infinite ratio: the interval reaches inf, without
+    the nan (and numpy's warning) that interpolating between two infinite draws would give."""
+    den = np.array([0.0, 0.0, 0.0, 1.0])  # most resamples' mean is 0 or small
+
+    def ratio(s):
+        d = s[0].mean(axis=1)
+        return np.where(d > 0, 1.0 / np.where(d > 0, d, 1.0), np.inf)
+
+    with np.errstate(all="raise"):
+        iv = S.stratified_bootstrap([den], ratio, reps=500)
+    assert iv.high == np.inf and np.isfinite(iv.low) and iv.estimate == 4.0
+    ones = S.stratified_bootstrap([np.ones(4)], ratio, reps=50)  # finite draws: interpolated as before
+    assert (ones.low, ones.high) == (1.0, 1.0)

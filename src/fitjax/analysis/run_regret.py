@@ -6,7 +6,8 @@ From a run folder: restore the last checkpoint and
   i.e. before its last update (``FitState.labeller``) — through the supervisor's ``label``
   (any :class:`fitjax.protocols.Supervisor`), along each stored trajectory with θ_i's actions
   and the key each state was labelled with during training (``fold_in(label_key, row)``:
-  common random numbers, so f_i = E‖ψ_i(s) − ψ_N(s)‖ is exactly 0 where ψ_i = ψ_N), and once
+  common random numbers, so f_i = E‖ψ_i(s) − ψ_N(s)‖ is 0 where ψ_i = ψ_N, up to the rounding
+  of another compiled program), and once
   more with fresh keys on the same states: the label-noise floor E‖ψ_N(s; k) − ψ_N(s; k')‖,
   how far two draws of the final supervisor's labels lie apart. f_i shares its keys, so it can
   fall below the floor; an f_i well above it measures the supervisor's change, not its noise;

@@ -97,7 +97,10 @@ def stratified_bootstrap(
     rng = np.random.default_rng(seed)
     draws = np.asarray(statistic([s[rng.integers(0, len(s), (reps, len(s)))] for s in strata]), np.float64)
     tail = 100 * (1 - level) / 2
-    low, high = np.nanpercentile(draws, [tail, 100 - tail])
+    # a ratio's draws may be infinite (a zero denominator); interpolating between order
+    # statistics would then give inf - inf, so such draws take the nearest order statistic
+    method = "linear" if np.all(np.isfinite(draws[~np.isnan(draws)])) else "nearest"
+    low, high = np.nanpercentile(draws, [tail, 100 - tail], method=method)
     estimate = float(np.asarray(statistic([s[None] for s in strata]))[0])
     return Interval(estimate, float(low), float(high), level)
 

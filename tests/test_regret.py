@@ -495,11 +495,13 @@ def test_regret_of_a_pets_supervised_run():
     assert np.all(np.asarray(r["label_noise_floor"]) > 0)
     first_leaf = lambda s: jax.tree.leaves(s.ensemble.params)[0]
     assert not np.allclose(first_leaf(state.labeller), first_leaf(state.supervisor))
-    # S_N's stored labels are psi_N's planner on its model with S_N's keys
+    # S_N's stored labels are psi_N's planner on its model with S_N's keys (up to the rounding
+    # of another compiled program; other keys move the labels by the noise floor)
     obs = state.dagger.data["obs"][RUN_HORIZON : 2 * RUN_HORIZON][None]
     keys = row_keys(state.label_key, RUN_HORIZON + jnp.arange(RUN_HORIZON))[None]
     labels = sup.planner.label_trajectories(sup.model(state.labeller), obs, jnp.zeros((1, RUN_HORIZON, 2)), keys)
-    np.testing.assert_array_equal(labels[0], state.dagger.data["first_label"][RUN_HORIZON : 2 * RUN_HORIZON])
+    stored = state.dagger.data["first_label"][RUN_HORIZON : 2 * RUN_HORIZON]
+    np.testing.assert_allclose(labels[0], stored, rtol=0, atol=1e-6)
 
 
 def test_analyse_and_evaluate_a_run_folder(tmp_path, gain_run):

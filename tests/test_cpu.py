@@ -115,3 +115,27 @@ def test_every_main_that_runs_mjx_configures_the_cpu():
         if "\ndef main(" in text and rel not in plain:
             body = text.split("\ndef main(", 1)[1].split("\ndef ", 1)[0]
             assert "configure_cpu(" in body, f"{rel}: main() must call fitjax.configure_cpu()"
+
+
+def test_with_the_flags_a_batched_layer_gradient_is_right():
+    """Known answer: the bias gradient of a tanh layer over a batched einsum (the ensemble's
+    shape). XLA CPU's YNN fusions (jax 0.10.2, on without ``--xla_cpu_experimental_ynn_fusion_type=``)
+    computed it 3% wrong; with fitjax's flags it matches float64 numpy."""
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    x = rng.standard_normal((5, 32, 6)).astype(np.float32)
+    g = rng.standard_normal((5, 32, 200)).astype(np.float32)
+    w = np.full((5, 6, 200), 0.1, np.float32)
+
+    def bias_gradient(x, g):
+        def loss(b):
+            z = jax.numpy.einsum("mbi,mio->mbo", x, 0.1 * jax.numpy.ones((5, 6, 200))) + b[:, None]
+            return jax.numpy.sum(jax.numpy.tanh(z) * g)
+
+        return jax.grad(loss)(jax.numpy.zeros((5, 200), jax.numpy.float32))
+
+    got = np.asarray(jax.jit(bias_gradient)(x, g))
+    z64 = np.einsum("mbi,mio->mbo", x.astype(np.float64), w.astype(np.float64))
+    want = ((1 - np.tanh(z64) ** 2) * g).sum(1)
+    np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-4)

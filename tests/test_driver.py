@@ -59,7 +59,7 @@ def _assert_rows_close(a, b, rtol):
 )
 def test_vmapped_seeds_match_lone_seeds(tmp_path, algo, learner):
     """``seeds=[0, 1, 2]`` trains one vmapped program into one ordinary folder per seed, whose
-    metrics are a lone run's of that seed (up to float32 rounding order)."""
+    metrics are exactly a lone run's of that seed (fitjax.core.one_at_a_time)."""
     cfg = _config(algo=algo, learner=learner)
     calls = []
     summaries = _train(
@@ -69,7 +69,15 @@ def test_vmapped_seeds_match_lone_seeds(tmp_path, algo, learner):
     _train(cfg, tmp_path / "one", seeds=[1])
     many = runs.read_metrics(tmp_path / "many" / "seed-1")
     assert all(r["vmapped_seeds"] == 3 for r in many)
-    _assert_rows_close(runs.read_metrics(tmp_path / "one"), many, rtol=1e-4)
+    lone = runs.read_metrics(tmp_path / "one")
+    if learner == "mlp" and os.environ.get("FITJAX_TEST_XLA_OPTIMIZATION", "0") == "0":
+        # at level 0 XLA compiles the MLP's loss inside the seed loop in another order
+        # (docs/decisions.md, "Vmapped seeds equal lone runs"); exact at the default level
+        _assert_rows_close(lone, many, rtol=1e-4)
+    else:
+        assert [_computed(r) for r in lone] == [
+            {k: v for k, v in _computed(r).items() if k != "vmapped_seeds"} for r in many
+        ]
     assert runs.read_run_config(str(tmp_path / "many" / "seed-2"))["seed"] == 2
     # different seeds, different runs
     assert many[-1]["collection_return"] != runs.read_metrics(tmp_path / "many" / "seed-0")[-1]["collection_return"]

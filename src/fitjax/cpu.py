@@ -1,7 +1,8 @@
 """Explicit CPU set-up for fitjax: XLA CPU flags and the persistent compilation cache.
 
-With XLA's default CPU settings batched MJX runs hundreds of times slower; disabling the fusion
-emitters fixes that with identical results (docs/decisions.md, "XLA CPU flags"). XLA reads
+With XLA's default CPU settings batched MJX runs hundreds of times slower, and XLA's YNN
+fusions computed a batched layer's gradient wrong (docs/decisions.md, "XLA CPU flags"); the
+flags below fix both. XLA reads
 ``XLA_FLAGS`` once, when JAX starts its backend (the first computation or device query), so
 :func:`configure_cpu` must run before that::
 

@@ -26,6 +26,7 @@ import optax
 from flax import struct
 
 from fitjax.core.buffer import Buffer, per_row_uniform
+from fitjax.core.one_at_a_time import one_at_a_time
 from fitjax.core.stats import masked_mean, masked_mean_std
 
 KINDS = ("linear", "mlp")
@@ -61,8 +62,13 @@ def weighted_ridge(x: jax.Array, y: jax.Array, weights: jax.Array, alpha: float)
 
 
 def linear_apply(params: dict, obs: jax.Array) -> jax.Array:
-    """Linear policy ``a = W s + b`` on ``obs [..., O]`` (``params = {"W": [A, O], "b": [A]}``)."""
-    return obs @ params["W"].T + params["b"]
+    """Linear policy ``a = W s + b`` on ``obs [..., O]`` (``params = {"W": [A, O], "b": [A]}``).
+
+    Contracts ``W``'s input axis in place (no transpose): XLA then computes a lone seed's
+    actions and a vmapped seed's with the same arithmetic (fitjax.core.one_at_a_time)."""
+    w = params["W"]
+    dims = (((obs.ndim - 1,), (1,)), ((), ()))
+    return jax.lax.dot_general(obs, w, dims, precision=jax.lax.Precision.HIGHEST) + params["b"]
 
 
 # --------------------------------------------------------------------------------------
@@ -259,6 +265,7 @@ def make_learner(config: LearnerConfig, obs_size: int, action_size: int, action_
     else:
         centre, half = action_scaling(low, high)
         init, fit, apply = _make_mlp(config, obs_size, action_size, jnp.asarray(centre), jnp.asarray(half))
+    fit = one_at_a_time(fit)  # vmapped seeds fit exactly as lone ones (fitjax.core.one_at_a_time)
     low_j, high_j = jnp.asarray(low), jnp.asarray(high)
 
     def act(params, obs, key):

@@ -32,6 +32,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
+from fitjax.core.one_at_a_time import one_at_a_time
 from fitjax.core.rollout import Policy, Trajectory, episode_from
 from fitjax.protocols import has_goal_distance
 
@@ -133,11 +134,18 @@ def _keys(state) -> tuple[jax.Array, jax.Array]:
     return state.eval_key, jax.random.fold_in(state.eval_key, state.iteration)
 
 
+def _one_seed_at_a_time(evaluate_on):
+    """Evaluations that, vmapped over seeds, evaluate one seed at a time: each seed's numbers
+    are a lone run's (:mod:`fitjax.core.one_at_a_time`)."""
+    return lambda episodes: one_at_a_time(evaluate_on(episodes))
+
+
 def _scheduled(config, who: str, every: int, episodes: int, evaluate_on) -> tuple[Evaluation, ...]:
     """``who``'s evaluations: on the schedule with ``episodes``, and after the last iteration
     with ``config.final_eval_episodes`` where set (``evaluate_on(n)``: the function for ``n``)."""
     if not every:
         return ()
+    evaluate_on = _one_seed_at_a_time(evaluate_on)
     final = getattr(config, "final_eval_episodes", 0)
     if not final or final == episodes:
         return (Evaluation(who, every, episodes, evaluate_on(episodes)),)

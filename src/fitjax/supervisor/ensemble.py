@@ -17,6 +17,7 @@ from typing import NamedTuple
 import jax
 
 from fitjax.core.buffer import Buffer
+from fitjax.core.one_at_a_time import one_at_a_time
 from fitjax.supervisor.ensemble_training import make_train
 from fitjax.supervisor.model import DynamicsModel, draw_noise, make_dynamics_model
 from fitjax.supervisor.network import (
@@ -80,7 +81,7 @@ def make_ensemble(
 
     return Ensemble(
         init=jax.jit(network.init),
-        train=jax.jit(make_train(network)),
+        train=jax.jit(one_at_a_time(make_train(network))),  # vmapped seeds: exact (its module)
         moments=jax.jit(moments),
         dynamics_model=make_dynamics_model(network),
         config=config,

@@ -9,7 +9,8 @@ amplifies it (docs/decisions.md, "Vmapped seeds equal lone runs").
 
 :func:`one_at_a_time` marks a function whose vmapped form should be the lone function applied
 to each element in turn (``lax.map``): the same shapes, so the same compiled arithmetic.
-Without ``vmap`` it is the function itself. The model fit, the learner's fit and the
+Without ``vmap`` it computes ``fn`` (in a lone run XLA may fuse the wrapped call differently,
+so the last bits can change against an unwrapped ``fn``). The model fit, the learner's fit and the
 evaluations use it; on CPU the sequential model fit is also no slower than the batched one
 (measured in the decision).
 """

@@ -75,9 +75,7 @@ def test_vmapped_seeds_match_lone_seeds(tmp_path, algo, learner):
         # (docs/decisions.md, "Vmapped seeds equal lone runs"); exact at the default level
         _assert_rows_close(lone, many, rtol=1e-4)
     else:
-        assert [_computed(r) for r in lone] == [
-            {k: v for k, v in _computed(r).items() if k != "vmapped_seeds"} for r in many
-        ]
+        assert [_computed(r) for r in lone] == [_computed(r) for r in many]
     assert runs.read_run_config(str(tmp_path / "many" / "seed-2"))["seed"] == 2
     # different seeds, different runs
     assert many[-1]["collection_return"] != runs.read_metrics(tmp_path / "many" / "seed-0")[-1]["collection_return"]

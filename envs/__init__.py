@@ -1,6 +1,7 @@
 """Tasks for FIT and PETS: the paper's MJX environments and a registry for your own.
 
-``make("reacher" | "pusher" | "cartpole")`` builds a built-in task; ``register(name, factory)``
+``make("reacher" | "pusher" | "cartpole")`` builds a built-in task, ``make("playground:Name")`` or
+``playground(name)`` a MuJoCo Playground task (extra ``[playground]``); ``register(name, factory)``
 adds a task under a name; ``make("package.module:factory")`` imports a task that is not
 registered (the CLI's ``--env`` takes the same strings, so a run folder's ``config.json``
 rebuilds it). A factory is a callable returning a :class:`fitjax.protocols.Env`; keyword
@@ -11,6 +12,7 @@ dataclass).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib
 from collections.abc import Callable
 from typing import Any
@@ -59,8 +61,22 @@ def _import(spec: str) -> Callable[..., Any]:
         raise ValueError(f"task {spec!r}: module {module_name!r} has no {attribute!r}") from None
 
 
+def playground(name: str, **options) -> Any:
+    """A MuJoCo Playground task (``"CartpoleSwingup"``, ...) as a fitjax task: see
+    :class:`fitjax.envs.from_playground.PlaygroundTask` for ``options`` (``action_repeat``,
+    ``episode_length``, ``cost``, ``config_overrides``). Needs the extra ``fitjax[playground]``."""
+    from .from_playground import PlaygroundTask
+
+    return PlaygroundTask(name, **options)
+
+
+PLAYGROUND_PREFIX = "playground:"
+
+
 def factory(name: str) -> Callable[..., Any]:
-    """The factory behind a task name or ``package.module:factory`` string."""
+    """The factory behind a task name, ``playground:Name`` or ``package.module:factory`` string."""
+    if name.startswith(PLAYGROUND_PREFIX):
+        return functools.partial(playground, name[len(PLAYGROUND_PREFIX) :])
     if name in _REGISTRY:
         found = _REGISTRY[name]
         return _import(found) if isinstance(found, str) else found
@@ -68,7 +84,8 @@ def factory(name: str) -> Callable[..., Any]:
         return _import(name)
     raise ValueError(
         f"unknown environment {name!r}; known environments: {', '.join(names())} "
-        "(or 'package.module:factory' for your own task, or fitjax.envs.register)"
+        "(or 'package.module:factory' for your own task, 'playground:Name' for a MuJoCo Playground task, "
+        "or fitjax.envs.register)"
     )
 
 
@@ -110,4 +127,15 @@ def task_name(env: Any) -> str:
     return getattr(env, "name", None) or type(env).__name__
 
 
-__all__ = ["EnvConfig", "EnvState", "MjxEnv", "env_class", "factory", "make", "names", "register", "task_name"]
+__all__ = [
+    "EnvConfig",
+    "EnvState",
+    "MjxEnv",
+    "env_class",
+    "factory",
+    "make",
+    "names",
+    "playground",
+    "register",
+    "task_name",
+]

@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import os
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -29,10 +30,14 @@ def _import_mjx_quietly():
 
 
 mjx = _import_mjx_quietly()
-from mujoco.mjx._src import forward as _mjx_forward  # noqa: E402  (after the quiet import)
-from mujoco.mjx._src import scan as _mjx_scan  # noqa: E402
 
 from fitjax.protocols import not_implemented  # noqa: E402
+
+from .rk4 import rk4_step_rolled, rolled_rk4_support  # noqa: E402
+
+
+class RolledRk4Warning(UserWarning):
+    """An RK4 task steps with ``mjx.step``: the installed MJX or the model rules out the rolled loop."""
 
 
 @struct.dataclass
@@ -58,42 +63,9 @@ class EnvConfig:
     solver_iterations: int = 4
     ls_iterations: int = 4
     # RK4 models only: the four RK4 stages as one rolled loop, the same physics compiled once
-    # instead of four times (docs/decisions.md, "Rolled RK4"; ``rk4_step_rolled``).
+    # instead of four times (docs/decisions.md, "Rolled RK4"; ``fitjax.envs.rk4``), where the
+    # installed MJX and the model allow it (``mjx.step`` elsewhere, with a warning).
     rolled_rk4: bool = True
-
-
-def rk4_step_rolled(m: mjx.Model, d: mjx.Data) -> mjx.Data:
-    """``mjx.step`` for an RK4 model with all four RK stages in one rolled ``lax.scan``.
-
-    Follows ``mujoco.mjx._src.forward.rungekutta4`` (mujoco-mjx 3.17), which runs ``forward``
-    once and then three stages in a scan with ``unroll=3``, so XLA compiles four copies of
-    ``forward``. Here the first stage is the scan's first iteration (tableau a = 0, i.e. the
-    state itself), so XLA compiles one ``forward``: the same arithmetic, a fraction of the
-    compile time.
-    """
-    F = _mjx_forward
-    dt = m.opt.timestep
-    d0 = d
-    A, B = F._RK4_A, F._RK4_B
-    a_stage = jnp.concatenate([jnp.zeros(1), jnp.diag(A)])  # state = d0 + a * dt * (previous k)
-    t_stage = d.time + jnp.concatenate([jnp.zeros(1), jnp.tril(A).sum(axis=0)]) * dt
-    integrate_fn = lambda *args: F._integrate_pos(*args, dt=dt)
-
-    def stage(carry, x):
-        qvel, qacc, act_dot, kqvel, d = carry
-        a, b, t = x
-        dqvel, dqacc, dact_dot = jax.tree_util.tree_map(lambda k: a * k, (kqvel, d.qacc, d.act_dot))
-        kqpos = _mjx_scan.flat(m, integrate_fn, "jqv", "q", m.jnt_type, d0.qpos, dqvel)
-        kqvel = d0.qvel + dqacc * dt
-        d = d.replace(qpos=kqpos, qvel=kqvel, act=d0.act + dact_dot * dt, time=t)
-        d = mjx.forward(m, d)
-        return (qvel + b * kqvel, qacc + b * d.qacc, act_dot + b * d.act_dot, kqvel, d), None
-
-    zeros = jax.tree_util.tree_map(jnp.zeros_like, (d.qvel, d.qacc, d.act_dot))
-    abt = jnp.stack([a_stage, jnp.asarray(B), t_stage], axis=1)
-    (qvel, qacc, act_dot, _, d1), _ = jax.lax.scan(stage, (*zeros, d.qvel, d), abt)
-    d = d1.replace(qpos=d0.qpos, qvel=d0.qvel, act=d0.act, time=d0.time)
-    return F._advance(m, d, act_dot, qacc, qvel)
 
 
 def _xml_path(cls: type) -> str:
@@ -140,8 +112,22 @@ class MjxEnv:
         self._data_template = mjx.make_data(self.mjx_model, impl="jax")
         self.action_low = np.asarray(self.mj_model.actuator_ctrlrange[:, 0], np.float32)
         self.action_high = np.asarray(self.mj_model.actuator_ctrlrange[:, 1], np.float32)
-        rk4 = self.mj_model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
-        self._physics_step = rk4_step_rolled if (rk4 and self.config.rolled_rk4) else mjx.step
+        self._physics_step = self._choose_physics_step()
+
+    def _choose_physics_step(self):
+        """``rk4_step_rolled`` for an RK4 model where it computes ``mjx.step``, else ``mjx.step``."""
+        if self.mj_model.opt.integrator != mujoco.mjtIntegrator.mjINT_RK4 or not self.config.rolled_rk4:
+            return mjx.step
+        supported, why = rolled_rk4_support(self.mj_model)
+        if supported:
+            return rk4_step_rolled
+        warnings.warn(
+            f"{self.name}: stepping with mjx.step instead of the rolled RK4 loop ({why}); the physics is "
+            f"the same, compiling it takes longer",
+            RolledRk4Warning,
+            stacklevel=3,
+        )
+        return mjx.step
 
     # ------------------------------------------------------------------ properties
     @property

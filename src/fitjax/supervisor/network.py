@@ -63,6 +63,9 @@ class EnsembleConfig:
     max_logvar_init: float = 0.5
     min_logvar_init: float = -10.0
     logvar_bound_penalty: float = 0.01
+    # The reward as one more output, for a task without a cost to plan with (the planner then
+    # scores predicted rewards: fitjax.supervisor.learned_reward).
+    learn_reward: bool = False
 
     def __post_init__(self):
         object.__setattr__(self, "hidden_sizes", tuple(int(h) for h in self.hidden_sizes))

@@ -23,7 +23,8 @@ from jax.sharding import Mesh
 from fitjax.core.buffer import Buffer, buffer_add, buffer_init
 from fitjax.core.rollout import Trajectory, batched_episodes, uniform_random_policy
 from fitjax.core.sharding import make_mesh, shard_rows
-from fitjax.protocols import check_env
+from fitjax.protocols import ProtocolError, check_env
+from fitjax.supervisor import learned_reward
 from fitjax.supervisor.ensemble import EnsembleConfig, EnsembleState, make_ensemble
 from fitjax.supervisor.model import DynamicsModel, check_particles
 from fitjax.supervisor.planner import Planner, PlannerConfig, learner_warm_starts, make_planner
@@ -69,8 +70,11 @@ def label_function(planner: Planner, mesh: Mesh | None = None):
     return states
 
 
-def add_transitions(buffer: Buffer, traj: Trajectory) -> Buffer:
-    """Append every (obs, action, next_obs) of a batch of episodes ``[R, H, ...]``."""
+def add_transitions(buffer: Buffer, traj: Trajectory, learn_reward: bool = False) -> Buffer:
+    """Append every (obs, action, next_obs) of a batch of episodes ``[R, H, ...]`` (with
+    ``learn_reward``, with the reward column of :mod:`fitjax.supervisor.learned_reward`)."""
+    if learn_reward:
+        return buffer_add(buffer, learned_reward.model_transitions(traj))
     flat = lambda x: x.reshape((-1,) + x.shape[2:])
     return buffer_add(buffer, {"obs": flat(traj.obs), "action": flat(traj.actions), "next_obs": flat(traj.next_obs)})
 
@@ -86,18 +90,30 @@ class PetsSupervisor:
         random_rollouts: int = 1,
         label_mesh: Mesh | None = None,
     ):
-        check_env(env, planning=True)
+        self.learn_reward = bool(getattr(ensemble_config, "learn_reward", False))
+        if self.learn_reward:
+            check_env(env)
+        else:
+            try:
+                check_env(env, planning=True)
+            except ProtocolError as err:
+                raise ProtocolError(f"{err}; or let the ensemble learn it: --ensemble.learn_reward true") from None
         check_particles(planner_config.num_particles, ensemble_config.num_members)
         if random_rollouts < 1:
             raise ValueError(f"random_rollouts must be >= 1, got {random_rollouts}")
         self.env = env
+        # what the model and the planner see: the task, or the task with a learned reward's column
+        plan_env = learned_reward.RewardColumn(env) if self.learn_reward else env
+        self.plan_env = plan_env
         self.random_rollouts = random_rollouts
         self.ensemble = make_ensemble(
-            ensemble_config, env.observation_size, env.action_size, preprocess=env.model_input
+            ensemble_config, plan_env.observation_size, env.action_size, preprocess=plan_env.model_input
         )
-        self.planner = make_planner(env, planner_config)
+        self.planner = make_planner(plan_env, planner_config)
         self.scheduled = planner_config.scheduled
-        self.far_planner = make_planner(env, planner_config.labelling_while_far()) if self.scheduled else self.planner
+        self.far_planner = (
+            make_planner(plan_env, planner_config.labelling_while_far()) if self.scheduled else self.planner
+        )
         self.config = planner_config
         # the labels, split over label_mesh's devices when given (label_function)
         self.label_mesh = label_mesh
@@ -112,6 +128,7 @@ class PetsSupervisor:
 
     def label(self, state: PetsSupervisorState, obs, actions, keys):
         model = self.model(state)
+        obs = self._planned(obs)
         far = ~state.label_gap_was_small
         if self.scheduled:
             labels = jax.lax.cond(
@@ -134,7 +151,7 @@ class PetsSupervisor:
         return state.replace(ensemble=state.ensemble.replace(opt_state=None), transitions=None)
 
     def observe(self, state: PetsSupervisorState, trajectories: Trajectory) -> PetsSupervisorState:
-        return state.replace(transitions=add_transitions(state.transitions, trajectories))
+        return state.replace(transitions=add_transitions(state.transitions, trajectories, self.learn_reward))
 
     def update(self, state: PetsSupervisorState, key: jax.Array) -> tuple[PetsSupervisorState, dict]:
         ensemble, metrics = self.ensemble.train(state.ensemble, state.transitions, key)
@@ -143,18 +160,23 @@ class PetsSupervisor:
         }
 
     def act(self, state: PetsSupervisorState, obs, key):
-        return self.planner.plan(self.model(state), obs, key, self.planner.initial_mean)[0][0]
+        return self.planner.plan(self.model(state), self._planned(obs), key, self.planner.initial_mean)[0][0]
 
     def episode(self, state: PetsSupervisorState, reset_key, key) -> Trajectory:
-        return self.planner.mpc_episode(self.model(state), key, reset_key)
+        traj = self.planner.mpc_episode(self.model(state), key, reset_key)
+        return learned_reward.without_reward_column(traj) if self.learn_reward else traj
 
     # ------------------------------------------------------------------ PETS specifics
     def model(self, state: PetsSupervisorState) -> DynamicsModel:
         """The TS-inf dynamics model the planner propagates particles through."""
         return self.ensemble.dynamics_model(state.ensemble)
 
+    def _planned(self, obs: jax.Array) -> jax.Array:
+        """The task's observations as the planner sees them (with the reward column if learned)."""
+        return learned_reward.with_reward_column(obs) if self.learn_reward else obs
+
     def empty_transitions(self, capacity: int) -> Buffer:
-        obs = jnp.zeros((self.env.observation_size,), jnp.float32)
+        obs = jnp.zeros((self.plan_env.observation_size,), jnp.float32)
         act = jnp.zeros((self.env.action_size,), jnp.float32)
         return buffer_init(capacity, {"obs": obs, "action": act, "next_obs": obs})
 
@@ -166,7 +188,7 @@ class PetsSupervisor:
         env = self.env
         traj = batched_episodes(env, uniform_random_policy(env), None, roll_key, self.random_rollouts)
         transitions = self.empty_transitions(capacity + self.random_rollouts * env.horizon)
-        transitions = add_transitions(transitions, traj)
+        transitions = add_transitions(transitions, traj, self.learn_reward)
         ensemble_state, metrics = self.ensemble.train(ensemble_state, transitions, train_key)
         state = PetsSupervisorState(
             ensemble=ensemble_state,

@@ -242,6 +242,10 @@ def test_render_table_figures_and_summary(tmp_path, no_task_builds):
     for rows in (table1.table_rows(cells), table1.table_rows(cells)[::-1]):  # whatever the version keys' order
         text = table1.render_table(rows, cells)
         assert text.index("| reacher | linear") < text.index("| pusher | linear")
+    # a call that trained one task renders the baselines of every task the table holds
+    study.render(out, ["pusher"], [0])
+    again = open(os.path.join(out, "table1.md")).read()
+    assert "reacher -150.0" in again and "pusher -120.0" in again
 
 
 def test_versions_are_never_mixed_in_one_row(tmp_path, no_task_builds):

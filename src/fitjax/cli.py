@@ -27,7 +27,8 @@ DEFAULT_ITERATIONS = 5
 # Settings that choose the preset's base configuration rather than override one field of it.
 BASE = ("env", "algo", "preset", "learner.kind")
 HELP = {
-    "env": "task: a built-in name (reacher, pusher, cartpole), a registered one, or package.module:factory",
+    "env": "task: a built-in name (reacher, pusher, cartpole), a registered one, playground:Name (MuJoCo "
+    "Playground) or package.module:factory",
     "algo": "fit (the learner collects, the supervisor labels) or pets (the baseline)",
     "preset": f"supervisor settings: {', '.join(PRESETS)} (docs/presets.md)",
     "iterations": f"training iterations (a new run: {DEFAULT_ITERATIONS}; with --resume: the saved run's; "
@@ -47,6 +48,7 @@ HELP = {
     "final_eval_episodes": "after the last iteration, learner and supervisor on this many episodes instead (0: off)",
     "label_devices": "FIT: split the labels over the first N devices",
     "supervisor_from": "FIT: label with the final supervisor of this run folder, frozen (distillation)",
+    "ensemble.learn_reward": "the ensemble learns the reward and the planner scores it (a task without a cost)",
 }
 
 

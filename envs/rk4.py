@@ -102,14 +102,14 @@ def rk4_step_rolled(m: mjx.Model, d: mjx.Data) -> mjx.Data:
         kqvel = d0.qvel + dqacc * dt
         d = d.replace(qpos=kqpos, qvel=kqvel, act=d0.act + dact_dot * dt, time=t)
         d = mjx.forward(m, d)
-        # the first stage's sensors and actuator lengths (MJX 4.1+ returns those)
-        first = jax.tree_util.tree_map(
-            lambda new, old: jnp.where(is_first, new, old), (d.sensordata, d.actuator_length), first
-        )
+        if family == "4":  # the first stage's sensors and actuator lengths, which MJX 4.1+ returns
+            first = jax.tree_util.tree_map(
+                lambda new, old: jnp.where(is_first, new, old), (d.sensordata, d.actuator_length), first
+            )
         return (qvel + b * kqvel, qacc + b * d.qacc, act_dot + b * d.act_dot, kqvel, first, d), None
 
     zeros = jax.tree_util.tree_map(jnp.zeros_like, (d.qvel, d.qacc, d.act_dot))
-    first = (d.sensordata, d.actuator_length)
+    first = (d.sensordata, d.actuator_length) if family == "4" else ()
     abt = jnp.stack([a_stage, jnp.asarray(B), t_stage], axis=1)
     (qvel, qacc, act_dot, _, first, d1), _ = jax.lax.scan(stage, (*zeros, d.qvel, first, d), (abt, first_stage))
     d = d1.replace(qpos=d0.qpos, qvel=d0.qvel, act=d0.act, time=d0.time)

@@ -444,3 +444,24 @@ def test_two_stage_against_fit_reads_sustained_crossings(tmp_path):
     run2("reacher-fit-linear-s0", "learner_return", [-40, -40], [1, 1])
     with pytest.raises(ValueError, match="same frequency"):
         wallclock.two_stage_pairs(str(other))
+
+
+@pytest.mark.slow  # brax SAC compiles its actor, learner and evaluator: 1.5-3.5 min on 2 shared cores
+def test_sac_baseline_quick(tmp_path):
+    pytest.importorskip("mujoco_playground", reason="the [playground] extra is not installed")
+    pytest.importorskip("brax", reason="brax comes with the [playground] extra")
+    out = tmp_path / "sac.json"
+    _run("sac_baseline.py", out, out_flag="--out")
+    result = json.loads(out.read_text())
+    assert (result["task"], result["action_repeat"], result["episode_length"], result["horizon"]) == (
+        "CartpoleSwingup",
+        8,
+        64,
+        8,
+    )
+    assert result["sac"]["num_timesteps"] == 1024 and result["sac"]["action_repeat"] == 8
+    steps = [r["control_steps"] for r in result["curve"]]
+    assert steps[0] == 0 and steps[-1] >= 1024 and steps == sorted(steps)
+    assert all(r["decisions"] == r["control_steps"] // 8 for r in result["curve"])
+    assert all(math.isfinite(r["return"]) and r["seconds"] > 0 for r in result["curve"])
+    assert result["final_return"] == result["curve"][-1]["return"] and result["machine"]["mujoco_mjx"]

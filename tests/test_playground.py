@@ -111,3 +111,24 @@ def test_fit_trains_and_extends_from_the_cli(tmp_path):
     config = json.loads((out / "config.json").read_text())["config"]
     assert config["env"] == "playground:CartpoleSwingup"
     assert dict(config["env_overrides"]) == {"cost": COST, "episode_length": 160}
+
+
+def test_pets_plans_on_a_learned_reward_from_python(tmp_path):
+    """A Playground task without a cost, from Python: PETS with the ensemble learning the reward."""
+    import dataclasses
+
+    from fitjax import runs
+    from fitjax.algorithms.config import make_config
+
+    config = make_config(
+        env="playground:CartpoleSwingup",
+        preset="smoke",
+        algo="pets",
+        iterations=2,
+        env_overrides=(("episode_length", 80),),
+    )
+    config = dataclasses.replace(config, ensemble=dataclasses.replace(config.ensemble, learn_reward=True))
+    (summary,) = runs.train(config, str(tmp_path / "run"), progress=False, plot=False, echo=lambda _: None)
+    assert summary["finished"] and np.isfinite(summary["final"]["pets"]["return_mean"])
+    rows = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["model/num_rows"] > 0 for r in rows] == [True, True]

@@ -540,8 +540,8 @@ def render(out_dir: str, tasks: Iterable[str], seeds: Iterable[int]) -> dict:
     rows = table1.table_rows(cells)
     os.makedirs(out_dir, exist_ok=True)
     seeds = sorted({int(c["seed"]) for c in cells}) or list(seeds)  # the seeds the table holds
-    # the baselines of every task the table holds, not only of those this call trained
-    tasks = sorted({c["config"]["env"] for c in cells} | set(tasks))
+    # the baselines of the tasks the table holds, whichever this call trained
+    tasks = sorted({c["config"]["env"] for c in cells}) or list(tasks)
     baselines = zero_action_baselines(out_dir, [t for t in tasks if t in ("reacher", "pusher")] or list(tasks), seeds)
     with open(os.path.join(out_dir, "table1.md"), "w") as f:
         f.write(table1.render_table(rows, cells, baselines))

@@ -83,8 +83,9 @@ class PlaygroundTask:
         self._task = registry.load(name, config_overrides=overrides)
         self.playground_name = name
         self.name = f"playground:{name}"
-        repeat = action_repeat or PLANET_ACTION_REPEAT.get(_domain(name)) or int(config.get("action_repeat", 1))
-        length = int(episode_length or config.episode_length)
+        configured = {**config.to_dict(), **overrides}  # the task's settings as loaded
+        repeat = action_repeat or PLANET_ACTION_REPEAT.get(_domain(name)) or int(configured.get("action_repeat", 1))
+        length = int(episode_length or configured["episode_length"])
         if repeat < 1 or length < repeat:
             raise ValueError(f"{self.name}: need 1 <= action_repeat <= episode_length, got {repeat} and {length}")
         self.action_repeat = int(repeat)

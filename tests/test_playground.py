@@ -94,6 +94,8 @@ def test_reacher_distance_success_radius_and_clear_errors():
         envs.make("playground:ReacherEsy")
     with pytest.raises(ValueError, match="action_repeat <= episode_length"):
         envs.playground("ReacherEasy", action_repeat=2000)
+    overridden = envs.playground("ReacherEasy", config_overrides={"episode_length": 400})
+    assert (overridden.episode_length, overridden.horizon) == (400, 100)  # Playground's setting, as loaded
 
 
 def test_fit_trains_and_extends_from_the_cli(tmp_path):

@@ -8,7 +8,8 @@ Starts from Playground's tuned SAC settings (``brax_sac_config``: 2×256 network
 Q, discount 0.99, learning rate 1e-3, batch 512, 8 gradient updates per actor step) with a CPU
 budget: ``--steps`` control steps (Playground's own runs use 5M), ``--envs`` parallel actors
 and ``--evals`` evaluations (each ``--eval-episodes`` deterministic episodes; brax's evaluator).
-Writes ``--out`` (default ``benchmarks/results/sac/<task>-s<seed>.json``): the settings, the
+Writes ``--out`` (default ``benchmarks/results/control_suite/sac/<task>-s<seed>.json``, where
+``python -m fitjax.study suite`` puts SAC beside FIT and PETS): the settings, the
 versions, and one row per evaluation with control steps, fitjax decisions (control steps /
 action repeat), wall-clock seconds since training started (compilation included) and the mean
 episode return. ``--quick``: a smoke run of the script. Needs the extra ``[playground]``
@@ -134,10 +135,11 @@ def main(argv=None) -> int:
     if not rows:
         print("SAC finished without an evaluation", file=sys.stderr)
         return 1
-    out = args.out or os.path.join(C.RESULTS, "sac", f"{args.task}-s{args.seed}.json")
+    out = args.out or os.path.join(C.RESULTS, "control_suite", "sac", f"{args.task}-s{args.seed}.json")
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     record = {
         "task": args.task,
+        "env": task.name,
         "seed": args.seed,
         "action_repeat": task.action_repeat,
         "episode_length": task.episode_length,

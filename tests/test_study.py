@@ -1,4 +1,5 @@
-"""The Table 1 study: cells, jobs of vmapped seeds, skipping finished ones, rendering from compact results."""
+"""The studies (Table 1, the control suite): cells, jobs of vmapped seeds, skipping finished ones,
+rendering from compact results."""
 
 import dataclasses
 import functools
@@ -160,7 +161,7 @@ def _fake_run(folder, cfg, seed, finals, algorithm="2"):
     iterations = cfg.iterations
     rows = []
     for i in range(1, iterations + 1):
-        row = {"iteration": i, "collection_return": -100.0 + i, "seconds": 2.0}
+        row = {"iteration": i, "collection_return": -100.0 + i, "seconds": 2.0, "model_size": 100 * (10 + i)}
         for who, value in finals.items():
             row[f"{who}_return"] = value - (iterations - i)
             row[f"{who}_return_std"] = 1.0
@@ -444,3 +445,96 @@ def test_the_committed_5_seed_table_is_its_cells_rendered(tmp_path, no_task_buil
     study.render(out, tasks, range(5))
     with open(os.path.join(committed, "table1.md"), encoding="utf-8") as f, open(os.path.join(out, "table1.md")) as g:
         assert g.read() == f.read()
+
+
+def _write_suite_facts(out, tasks, seeds, zero=0.5):
+    """tasks.json and baselines.json of the control-suite renderer: each task 100 decisions of 8
+    control steps, zero action scoring ``zero``."""
+    with open(os.path.join(out, study.TASKS_FILE), "w") as f:
+        json.dump({t: {"horizon": 100, "action_repeat": 8, "episode_length": 800} for t in tasks}, f)
+    per_seed = {t: {str(s): {"return": zero} for s in seeds} for t in tasks}
+    with open(os.path.join(out, study.BASELINES_FILE), "w") as f:
+        json.dump({"episodes": 5, "per_seed": per_seed}, f)
+
+
+def _sac_record(out, task, seed, curve):
+    os.makedirs(os.path.join(out, "sac"), exist_ok=True)
+    rows = [{"control_steps": n, "seconds": t, "return": r} for n, t, r in curve]
+    with open(os.path.join(out, "sac", f"{task}-s{seed}.json"), "w") as f:
+        json.dump({"task": task, "env": task, "seed": seed, "curve": rows}, f)
+
+
+def test_suite_renders_returns_claims_and_sac_beside(tmp_path, no_task_builds):
+    out = str(tmp_path / "suite")
+    os.makedirs(out)
+    seeds = range(5)
+    _write_suite_facts(out, ["cartpole"], seeds)
+    for seed in seeds:  # the linear learner far below PETS, the MLP learner level with it
+        _fake_cell(out, "cartpole", "fit", "linear", seed, {"learner": 100.0 + seed, "supervisor": 800.0})
+        _fake_cell(out, "cartpole", "fit", "mlp", seed, {"learner": 880.0 + seed, "supervisor": 800.0 - seed})
+        _fake_cell(out, "cartpole", "pets", None, seed, {"pets": 890.0 + seed})
+    for seed in (0, 1):  # SAC evaluated at 10k, 20k and 100k control steps
+        _sac_record(out, "cartpole", seed, [(10_000, 5.0, 50.0), (20_000, 9.0, 150.0 + seed), (100_000, 40.0, 700.0)])
+    result = study.render_suite(out, ["cartpole"], seeds)
+    assert result["cells"] == result["finished"] == 15
+    table = open(os.path.join(out, study.SUITE_TABLE)).read()
+    row = next(line for line in table.splitlines() if line.startswith("| cartpole |"))
+    # final returns on the 3 episodes all cells share: the linear learner 100..104, minus 1 on those
+    assert "| 5 × 3 |" in row and "101.0 ± 1.6" in row and "892.0 ± 1.6" in row
+    claims = table[table.index("### Claims") :]
+    claim = next(line for line in claims.splitlines() if line.startswith("| cartpole |"))
+    verdicts = claim.split("|")[2:7]
+    assert "**does not hold**" in verdicts[0]  # linear learner / PETS ~ 0.11, not > 0.84
+    assert "**holds**" in verdicts[1]  # MLP learner / PETS ~ 0.99
+    assert "**does not hold**" in verdicts[2] and "**holds**" in verdicts[3] and "**holds**" in verdicts[4]
+    side = table[table.index("### Beside SAC") :]
+    # 4 iterations: the model holds 1400 decisions = 11200 control steps, trained for 8 s; SAC's
+    # last evaluation within 11200 steps is at 10k (50), within 8 s at 5 s (50), at its end 700
+    fit = next(line for line in side.splitlines() if line.startswith("| cartpole | FIT linear learner"))
+    assert "| 101.0 | 11k | 8 | 50.0 | 50.0 | 700.0 (100k, 40) |" in fit
+    assert os.path.getsize(os.path.join(out, study.SUITE_FIGURE)) > 10_000
+    summary = json.load(open(os.path.join(out, "summary.json")))
+    assert len(summary) == 15 and summary[0]["regret_final"] is not None
+
+
+def test_suite_claims_on_three_seeds_are_inconclusive_and_sac_may_be_missing(tmp_path, no_task_builds):
+    out = str(tmp_path / "suite")
+    os.makedirs(out)
+    _write_suite_facts(out, ["cartpole"], range(3))
+    for seed in range(3):
+        _fake_cell(out, "cartpole", "fit", "linear", seed, {"learner": 100.0 + seed, "supervisor": 800.0})
+        _fake_cell(out, "cartpole", "pets", None, seed, {"pets": 890.0 + seed})
+    study.render_suite(out, ["cartpole"], range(3))
+    table = open(os.path.join(out, study.SUITE_TABLE)).read()
+    claims = table[table.index("### Claims") :]
+    claim = next(line for line in claims.splitlines() if line.startswith("| cartpole |"))
+    assert claim.count("**inconclusive** (3 < 5 seeds)") == 2 and claim.count("—") == 3  # no MLP cells
+    assert "no run" in table[table.index("### Beside SAC") :]
+
+
+def test_suite_cells_of_playground_tasks_and_their_folders(tmp_path):
+    cells = study.make_cells(["playground:CartpoleSwingup"], ["linear"], [0, 1])
+    assert [c.name for c in cells] == [
+        "playground-CartpoleSwingup-fit-linear-s0",
+        "playground-CartpoleSwingup-pets-s0",
+        "playground-CartpoleSwingup-fit-linear-s1",
+        "playground-CartpoleSwingup-pets-s1",
+    ]
+    job = study.Job("playground:CartpoleSwingup", "pets", None, (0, 1))
+    assert job.name == "playground-CartpoleSwingup-pets-s{0,1}"
+    assert job.out_dir("runs") == os.path.join("runs", "playground-CartpoleSwingup-pets-s{seed}")
+    args = study.build_parser().parse_args(["suite"])
+    assert args.regret is False and args.tasks == list(study.SUITE_TASKS) and args.seeds == [0, 1, 2]
+    assert args.out == os.path.join("benchmarks", "results", "control_suite") and args.final_episodes == 10
+    # a finished FIT cell of the suite needs no regret; Table 1's does
+    cell = study.Cell("cartpole", "fit", "linear", 0)
+    cfg = make_config(env="cartpole", preset="smoke", algo="fit", iterations=4)
+    _fake_run(os.path.join(tmp_path, cell.name), cfg, 0, {"learner": 1.0, "supervisor": 2.0})
+    os.remove(os.path.join(tmp_path, cell.name, "regret.json"))
+    assert study.is_finished(str(tmp_path), cell, 4, regret=False) and not study.is_finished(str(tmp_path), cell, 4)
+
+
+def test_the_suite_refuses_an_unknown_task_before_any_job(tmp_path, capsys):
+    argv = ["suite", "--out", str(tmp_path / "out"), "--runs-dir", str(tmp_path / "runs"), "--tasks", "nosuchtask"]
+    assert study.main(argv) == 2
+    assert "nosuchtask" in capsys.readouterr().err and not os.path.exists(tmp_path / "runs")

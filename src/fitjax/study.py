@@ -1,9 +1,12 @@
-"""The paper's experiments as one resumable study: Table 1 and Figures 1-2.
+"""Studies as resumable cells: the paper's Table 1 and Figures 1-2, and FIT and PETS on MuJoCo
+Playground's control suite.
 
     python -m fitjax.study table1 --out benchmarks/results/table1 [--tasks reacher pusher]
         [--learners linear mlp] [--seeds 0 1 2 3 4] [--final-episodes 20] [--preset cpu] [--iterations 100] [--jobs 1]
         [--seeds-per-job N] [--runs-dir runs/table1] [--regret-states 30] [--no-pets]
         [--render-only] [-- EXTRA TRAIN.PY SETTINGS]
+    python -m fitjax.study suite --out benchmarks/results/control_suite [--tasks playground:CartpoleSwingup ...]
+        [--seeds 0 1 2] [--final-episodes 10] [--iterations 30] [...as table1, without the regret]
 
 One *cell* per task x {FIT linear, FIT MLP, PETS} x seed, each an ordinary run folder
 (``runs-dir/<cell>``, with checkpoints: resume, evaluate and plot it like any run). A cell
@@ -31,6 +34,11 @@ job the study copies its finished cells' compact results (``metrics.jsonl``,
 * ``summary.json``: every cell's seed, iterations completed, final returns, final goal
   distance, success rate, wall-clock and commit.
 
+The ``suite`` study renders ``suite.md`` and ``curves.png`` instead
+(:mod:`fitjax.analysis.suite`: final returns of both learners, their supervisors and PETS, the
+paired claims, and brax's SAC from ``--out/sac/`` at equal environment steps and wall-clock);
+its FIT cells compute no regret.
+
 Cells are grouped by *version*: the run configuration (without algo, learner and seed) and
 ``fitjax.ALGORITHM_VERSION``. Cells of different versions are never mixed in one row: each
 version gets its own table, labelled with its commits.
@@ -40,6 +48,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import hashlib
 import json
 import multiprocessing
@@ -55,7 +64,8 @@ import fitjax
 from fitjax import cli, envs, runs
 from fitjax.algorithms import evaluation
 from fitjax.algorithms.config import RunConfig, config_from_dict
-from fitjax.analysis import run_regret, statistics, table1
+from fitjax.analysis import run_regret, statistics, suite, table1
+from fitjax.protocols import has_goal_distance
 from fitjax.runs import (
     CHECKPOINT_DIR,
     CONFIG_FILE,
@@ -70,6 +80,8 @@ from fitjax.supervisor.presets import PRESETS
 
 COMPACT_FILES = ("metrics.jsonl", "config.json", "versions.json", "summary.json", "evaluation.json", "regret.json")
 BASELINES_FILE = "baselines.json"
+TASKS_FILE = "tasks.json"
+SUITE_TABLE, SUITE_FIGURE = "suite.md", "curves.png"
 DISTANCE_SUFFIX = "_final_distance"
 # The learning curves evaluate the learner on 5 goals and MPC (supervisor, PETS) on the first 3:
 # the figures draw the learner on those same 3 goals (its metrics rows get this who-name in
@@ -92,7 +104,13 @@ class Cell:
 
     @property
     def name(self) -> str:
-        return f"{self.task}-{self.kind}-s{self.seed}"
+        return f"{task_slug(self.task)}-{self.kind}-s{self.seed}"
+
+
+def task_slug(task: str) -> str:
+    """A task name as it appears in folder names (``playground:CartpoleSwingup`` ->
+    ``playground-CartpoleSwingup``)."""
+    return task.replace(":", "-")
 
 
 def make_cells(tasks: Iterable[str], learners: Iterable[str], seeds: Iterable[int], pets: bool = True) -> list[Cell]:
@@ -131,11 +149,11 @@ class Job:
         """The cell's name for one seed; ``reacher-pets-s{0,1,2}`` for several."""
         if len(self.seeds) == 1:
             return self.cells[0].name
-        return f"{self.task}-{self.kind}-s{{{','.join(map(str, self.seeds))}}}"
+        return f"{task_slug(self.task)}-{self.kind}-s{{{','.join(map(str, self.seeds))}}}"
 
     def out_dir(self, runs_dir: str) -> str:
         """The driver's ``out_dir``: each seed's folder is ``runs_dir/<cell.name>``."""
-        return os.path.join(runs_dir, f"{self.task}-{self.kind}-s{{seed}}")
+        return os.path.join(runs_dir, f"{task_slug(self.task)}-{self.kind}-s{{seed}}")
 
     def one_per_seed(self, runs_dir: str) -> list[Job]:
         """A job per seed, each resumed when its run folder exists."""
@@ -279,14 +297,15 @@ def load_cell(folder: str) -> dict | None:
     }
 
 
-def is_finished(results_dir: str, cell: Cell, iterations: int) -> bool:
-    """The cell's compact results are in ``results_dir`` for the whole run (and its regret)."""
+def is_finished(results_dir: str, cell: Cell, iterations: int, regret: bool = True) -> bool:
+    """The cell's compact results are in ``results_dir`` for the whole run (and, with
+    ``regret``, a FIT cell's regret)."""
     path = os.path.join(results_dir, cell.name, "summary.json")
     if not os.path.exists(path):
         return False
     s = _read_json(path)
     done = s.get("finished") and s.get("iterations") == iterations
-    if cell.algo == "fit":
+    if cell.algo == "fit" and regret:
         done = done and os.path.exists(os.path.join(results_dir, cell.name, "regret.json"))
     return bool(done)
 
@@ -486,9 +505,10 @@ def render_figures(cells: list[dict], out_dir: str, baselines: dict) -> list[str
 
 
 def zero_action_baselines(out_dir: str, tasks: Iterable[str], seeds: Iterable[int], episodes: int = 5) -> dict:
-    """Mean zero-action return (``task``) and final goal distance (``task + DISTANCE_SUFFIX``;
-    on Pusher the unpushed object's distance) over ``seeds``' evaluation episodes. Each seed's
-    values are cached in baselines.json, so a table that gains a seed computes that seed only."""
+    """Mean zero-action return (``task``) and, where the task has a goal distance, the final
+    one (``task + DISTANCE_SUFFIX``; on Pusher the unpushed object's distance) over ``seeds``'
+    evaluation episodes. Each seed's values are cached in baselines.json, so a table that gains
+    a seed computes that seed only."""
     seeds = sorted({int(s) for s in seeds})
     if not seeds:
         raise ValueError("zero-action baselines need at least one seed")
@@ -513,10 +533,10 @@ def zero_action_baselines(out_dir: str, tasks: Iterable[str], seeds: Iterable[in
             for seed in todo:
                 resets = evaluation.reset_keys(evaluation.evaluation_key(jax.random.PRNGKey(seed)), episodes)
                 traj = episodes_of(resets)
-                per_seed.setdefault(task, {})[str(seed)] = {
-                    "return": float(traj.returns.mean()),
-                    "final_distance": float(env.goal_distance(traj.next_obs[:, -1]).mean()),
-                }
+                values = {"return": float(traj.returns.mean())}
+                if has_goal_distance(env):
+                    values["final_distance"] = float(env.goal_distance(traj.next_obs[:, -1]).mean())
+                per_seed.setdefault(task, {})[str(seed)] = values
         os.makedirs(out_dir, exist_ok=True)
         with open(path, "w") as f:
             json.dump(cached, f, indent=2, sort_keys=True)
@@ -524,12 +544,33 @@ def zero_action_baselines(out_dir: str, tasks: Iterable[str], seeds: Iterable[in
     for task in tasks:
         values = [per_seed[task][str(s)] for s in seeds]
         baselines[task] = sum(v["return"] for v in values) / len(values)
-        baselines[task + DISTANCE_SUFFIX] = sum(v["final_distance"] for v in values) / len(values)
+        if all("final_distance" in v for v in values):
+            baselines[task + DISTANCE_SUFFIX] = sum(v["final_distance"] for v in values) / len(values)
     return baselines
 
 
-def render(out_dir: str, tasks: Iterable[str], seeds: Iterable[int]) -> dict:
-    """Table, figures and summary from every cell folder under ``out_dir``."""
+def task_facts(out_dir: str, tasks: Iterable[str]) -> dict:
+    """Per task: episode length, action repeat and horizon (what turns a cell's transitions into
+    control steps), cached in ``tasks.json`` so that rendering builds a task once."""
+    path = os.path.join(out_dir, TASKS_FILE)
+    cached = _read_json(path) if os.path.exists(path) else {}
+    missing = [t for t in tasks if t not in cached]
+    for task in missing:
+        env = envs.make(task)
+        repeat = int(getattr(env, "action_repeat", 1))
+        cached[task] = {
+            "horizon": int(env.horizon),
+            "action_repeat": repeat,
+            "episode_length": int(getattr(env, "episode_length", env.horizon * repeat)),
+        }
+    if missing:
+        os.makedirs(out_dir, exist_ok=True)
+        with open(path, "w") as f:
+            json.dump(cached, f, indent=2, sort_keys=True)
+    return {t: cached[t] for t in tasks}
+
+
+def _load_cells(out_dir: str) -> list[dict]:
     cells = []
     for name in sorted(os.listdir(out_dir)) if os.path.isdir(out_dir) else []:
         folder = os.path.join(out_dir, name)
@@ -537,6 +578,31 @@ def render(out_dir: str, tasks: Iterable[str], seeds: Iterable[int]) -> dict:
             cell = load_cell(folder)
             if cell is not None:
                 cells.append(cell)
+    return cells
+
+
+def render_suite(out_dir: str, tasks: Iterable[str], seeds: Iterable[int]) -> dict:
+    """``suite.md``, ``curves.png`` and ``summary.json`` of the control-suite study from every
+    cell folder under ``out_dir`` and the SAC records in ``out_dir/sac``."""
+    cells = _load_cells(out_dir)
+    sac = suite.load_sac(out_dir)
+    os.makedirs(out_dir, exist_ok=True)
+    seeds = sorted({int(c["seed"]) for c in cells}) or list(seeds)
+    tasks = sorted({c["config"]["env"] for c in cells}) or list(tasks)
+    facts = task_facts(out_dir, tasks)
+    baselines = zero_action_baselines(out_dir, tasks, seeds)
+    rows = suite.suite_rows(cells, facts, sac)
+    with open(os.path.join(out_dir, SUITE_TABLE), "w") as f:
+        f.write(suite.render_table(rows, facts, baselines))
+    with open(os.path.join(out_dir, "summary.json"), "w") as f:
+        json.dump(study_summary(cells), f, indent=2)
+    suite.render_figure(cells, facts, sac, os.path.join(out_dir, SUITE_FIGURE), baselines)
+    return {"cells": len(cells), "finished": sum(bool(c["summary"].get("finished")) for c in cells), "rows": rows}
+
+
+def render(out_dir: str, tasks: Iterable[str], seeds: Iterable[int]) -> dict:
+    """Table, figures and summary from every cell folder under ``out_dir``."""
+    cells = _load_cells(out_dir)
     rows = table1.table_rows(cells)
     os.makedirs(out_dir, exist_ok=True)
     seeds = sorted({int(c["seed"]) for c in cells}) or list(seeds)  # the seeds the table holds
@@ -584,11 +650,12 @@ def run_job(
     progress: bool,
     cpus: set[int] | None,
     name: str,
+    regret: bool = True,
     trainer: Callable | None = None,
 ) -> None:
     """A job's process: pinned to ``cpus``, it trains ``seeds`` as one program with
     ``trainer`` (default :func:`fitjax.runs.train`), FIT with its regret (``regret_states``
-    states per iteration); exits 2 on a :class:`TrainError`, :data:`SPLIT_EXIT` when the
+    states per iteration) unless ``regret`` is False; exits 2 on a :class:`TrainError`, :data:`SPLIT_EXIT` when the
     seeds' checkpoints stand at different iterations."""
     if cpus:
         os.sched_setaffinity(0, cpus)
@@ -601,7 +668,7 @@ def run_job(
             resume=resume,
             checkpoint_every=CHECKPOINT_EVERY,
             plot=False,
-            on_finish=[cli.regret_finisher(regret_states)] if config.algo == "fit" else [],
+            on_finish=[cli.regret_finisher(regret_states)] if config.algo == "fit" and regret else [],
             progress=progress,
             echo=lambda text: print("\n".join(f"[{name}] {line}" for line in text.splitlines()), flush=True),
         )
@@ -629,14 +696,16 @@ def _saved_config(job: Job, runs_dir: str) -> RunConfig | None:
 def run_cells(cells: list[Cell], args, extra: list[str], target: Callable = run_job, context=None) -> int:
     """Run every unfinished cell, one process per :class:`Job` (``args.jobs`` at a time, the
     ``target`` in a ``context`` process, default spawn), collecting and rendering after each."""
-    todo = [c for c in cells if not is_finished(args.out, c, args.iterations)]
+    regret = getattr(args, "regret", True)
+    render_now = functools.partial(RENDERERS[args.study], args.out, args.tasks, args.seeds)
+    todo = [c for c in cells if not is_finished(args.out, c, args.iterations, regret)]
     for c in cells:
         if c not in todo:
             print(f"[study] {c.name}: finished (results in {os.path.join(args.out, c.name)}), skipped")
     # a run that finished after the study stopped (e.g. killed with its cells still running)
-    for c in [c for c in todo if is_finished(args.runs_dir, c, args.iterations)]:
+    for c in [c for c in todo if is_finished(args.runs_dir, c, args.iterations, regret)]:
         copied = collect(os.path.join(args.runs_dir, c.name), os.path.join(args.out, c.name))
-        render(args.out, args.tasks, args.seeds)
+        render_now()
         print(f"[study] {c.name}: its run folder had finished; copied {', '.join(copied)}; rendered", flush=True)
         todo.remove(c)
     context = context or multiprocessing.get_context("spawn")
@@ -675,7 +744,7 @@ def run_cells(cells: list[Cell], args, extra: list[str], target: Callable = run_
             )
             out_dir = job.out_dir(args.runs_dir)
             progress = args.jobs == 1  # parallel jobs' progress bars would overwrite each other
-            job_args = (config, out_dir, job.seeds, job.resume, args.regret_states, progress, cpus, job.name)
+            job_args = (config, out_dir, job.seeds, job.resume, args.regret_states, progress, cpus, job.name, regret)
             proc = context.Process(target=target, args=job_args, name=job.name)
             proc.start()
             running.append((job, proc, time.perf_counter(), slot))
@@ -695,12 +764,12 @@ def run_cells(cells: list[Cell], args, extra: list[str], target: Callable = run_
                     flush=True,
                 )
                 continue
-            finished = [c for c in job.cells if is_finished(args.runs_dir, c, args.iterations)]
+            finished = [c for c in job.cells if is_finished(args.runs_dir, c, args.iterations, regret)]
             copied: set[str] = set()
             for c in finished:
                 copied |= set(collect(os.path.join(args.runs_dir, c.name), os.path.join(args.out, c.name)))
             if finished:
-                render(args.out, args.tasks, args.seeds)
+                render_now()
             collected = f"copied {', '.join(sorted(copied))} of {', '.join(c.name for c in finished)}; rendered"
             if proc.exitcode != 0 or len(finished) < len(job.cells):
                 failures += 1
@@ -714,38 +783,39 @@ def run_cells(cells: list[Cell], args, extra: list[str], target: Callable = run_
                 continue
             durations.append(time.perf_counter() - t0)
             print(
-                f"[study] {job.name}: finished in {durations[-1] / 60:.1f} min; {collected} table1.md, "
+                f"[study] {job.name}: finished in {durations[-1] / 60:.1f} min; {collected} the table, "
                 f"figures, summary.json ({eta(len(queue) + len(running))})",
                 flush=True,
             )
     return 1 if failures else 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="python -m fitjax.study", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    sub = p.add_subparsers(dest="study", required=True)
-    t = sub.add_parser("table1", help="Table 1 and Figures 1-2 of the paper")
+# The control-suite study's tasks: PETS solves each within a CPU budget from a learned reward.
+SUITE_TASKS = ("playground:CartpoleSwingup", "playground:ReacherEasy", "playground:PendulumSwingup")
+
+
+def _add_cell_arguments(t: argparse.ArgumentParser, name: str, tasks, task_choices, seeds, final_episodes, iterations):
     t.add_argument(
-        "--out", default="benchmarks/results/table1", help="compact results, table and figures (default: %(default)s)"
+        "--out",
+        default=os.path.join("benchmarks", "results", name),
+        help="compact results, table and figures (default: %(default)s)",
     )
     t.add_argument(
         "--runs-dir",
-        default=os.path.join("runs", "table1"),
+        default=os.path.join("runs", name),
         help="full run folders with checkpoints (default: %(default)s)",
     )
-    t.add_argument("--tasks", nargs="+", default=["reacher", "pusher"], choices=envs.names())
+    t.add_argument("--tasks", nargs="+", default=list(tasks), choices=task_choices)
     t.add_argument("--learners", nargs="+", default=["linear", "mlp"], choices=["linear", "mlp"])
-    t.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
+    t.add_argument("--seeds", nargs="+", type=int, default=list(seeds))
     t.add_argument(
         "--final-episodes",
         type=int,
-        default=20,
-        help="goals of every cell's final evaluation, learner, supervisor and PETS alike (default: %(default)s)",
+        default=final_episodes,
+        help="episodes of every cell's final evaluation, learner, supervisor and PETS alike (default: %(default)s)",
     )
     t.add_argument("--preset", default="cpu", choices=list(PRESETS))
-    t.add_argument("--iterations", type=int, default=100)
+    t.add_argument("--iterations", type=int, default=iterations)
     t.add_argument(
         "--jobs", type=int, default=1, help="jobs run in parallel, each pinned to cores/jobs cores (default: 1)"
     )
@@ -757,26 +827,47 @@ def build_parser() -> argparse.ArgumentParser:
         help="seeds of a (task, algo, learner) trained as one vmapped program (default: all; 1: a process per cell)",
     )
     t.add_argument(
-        "--regret-states",
-        type=int,
-        default=30,
-        help="states per iteration the final supervisor relabels for the regret (default: %(default)s; 0: all)",
-    )
-    t.add_argument(
         "--no-pets",
         action="store_true",
         help="FIT cells only (a FIT variant through train.py flags after --, e.g. "
         "-- --supervisor-rollouts-every 5, which PETS does not take)",
     )
-    t.add_argument(
-        "--render-only", action="store_true", help="only render table1.md, the figures and summary.json from --out"
-    )
+    t.add_argument("--render-only", action="store_true", help="only render the table, figures and summary.json")
     t.add_argument(
         "extra",
         nargs=argparse.REMAINDER,
         help="after --: more train.py settings for every cell (e.g. -- --env-option horizon=50)",
     )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m fitjax.study", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    sub = p.add_subparsers(dest="study", required=True)
+    t = sub.add_parser("table1", help="Table 1 and Figures 1-2 of the paper")
+    _add_cell_arguments(t, "table1", ["reacher", "pusher"], envs.names(), range(5), 20, 100)
+    t.add_argument(
+        "--regret-states",
+        type=int,
+        default=30,
+        help="states per iteration the final supervisor relabels for the regret (default: %(default)s; 0: all)",
+    )
+    t.set_defaults(regret=True)
+    s = sub.add_parser(
+        "suite",
+        help="FIT and PETS on MuJoCo Playground's control suite, beside SAC (needs fitjax[playground])",
+        description="FIT (linear and MLP learners) and PETS on control-suite tasks, 3 seeds each: suite.md "
+        "(final returns, paired claims, SAC at equal steps and wall-clock) and curves.png, from cells that "
+        "run, resume and skip as Table 1's. SAC records (benchmarks/sac_baseline.py) go in OUT/sac/.",
+    )
+    _add_cell_arguments(s, "control_suite", SUITE_TASKS, None, range(3), 10, 30)
+    s.set_defaults(regret=False, regret_states=0)
     return p
+
+
+RENDERERS = {"table1": render, "suite": render_suite}
+OUTPUTS = {"table1": "table1.md, figure1.png, figure2.png", "suite": f"{SUITE_TABLE}, {SUITE_FIGURE}"}
 
 
 def main(argv=None) -> int:
@@ -796,19 +887,21 @@ def main(argv=None) -> int:
     code = 0
     if not args.render_only:
         cells = make_cells(args.tasks, args.learners, args.seeds, pets=not args.no_pets)
-        try:  # the settings after -- are checked before any job starts
+        try:  # the tasks and the settings after -- are checked before any job starts
+            for task in args.tasks:
+                envs.make(task)
             for task, algo, learner in dict.fromkeys((c.task, c.algo, c.learner) for c in cells):
                 Job(task, algo, learner, (0,)).train_config(
                     args.preset, args.iterations, extra, None, args.final_episodes
                 )
-        except ValueError as err:
+        except (ValueError, ImportError) as err:
             print(f"study: error: {err}", file=sys.stderr)
             return 2
         code = run_cells(cells, args, extra)
-    result = render(args.out, args.tasks, args.seeds)
+    result = RENDERERS[args.study](args.out, args.tasks, args.seeds)
     print(
         f"[study] {result['finished']} of {result['cells']} cell(s) in {args.out} finished; "
-        f"wrote table1.md, figure1.png, figure2.png, summary.json"
+        f"wrote {OUTPUTS[args.study]}, summary.json"
     )
     return code
 

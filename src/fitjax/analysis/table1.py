@@ -65,7 +65,7 @@ def _kind(cell: dict) -> str | None:
     return cell["config"]["learner"]["kind"] if cell["config"]["algo"] == "fit" else None
 
 
-def _by_seed(cells: list[dict], who: str) -> dict[int, list[float]]:
+def final_returns_by_seed(cells: list[dict], who: str) -> dict[int, list[float]]:
     out = {}
     for c in cells:
         returns = final_episode_returns(c, who)
@@ -74,7 +74,7 @@ def _by_seed(cells: list[dict], who: str) -> dict[int, list[float]]:
     return out
 
 
-def _matrix(by_seed: dict[int, list[float]], seeds: Iterable[int], goals: int) -> np.ndarray:
+def returns_matrix(by_seed: dict[int, list[float]], seeds: Iterable[int], goals: int) -> np.ndarray:
     return np.asarray([by_seed[s][:goals] for s in seeds], np.float64)
 
 
@@ -94,7 +94,7 @@ def describe(returns: np.ndarray, seeds: list[int]) -> dict:
     }
 
 
-def _claim(interval: st.Interval, threshold: float, greater: bool, seeds: list[int], goals: int) -> dict:
+def paired_claim(interval: st.Interval, threshold: float, greater: bool, seeds: list[int], goals: int) -> dict:
     return {
         "estimate": interval.estimate,
         "interval": interval.as_dict(),
@@ -118,11 +118,15 @@ def table_rows(cells: list[dict]) -> list[dict]:
         group = [c for c in finished if c["version"] == version]
         for task in sorted({_task(c) for c in group}, key=lambda t: (t != "reacher", t)):
             here = [c for c in group if _task(c) == task]
-            pets = _by_seed([c for c in here if c["config"]["algo"] == "pets"], "pets")
+            pets = final_returns_by_seed([c for c in here if c["config"]["algo"] == "pets"], "pets")
             kinds = sorted({_kind(c) for c in here if c["config"]["algo"] == "fit"})
             for kind in kinds or ([None] if pets else []):
                 fit = [c for c in here if c["config"]["algo"] == "fit" and _kind(c) == kind]
-                returns = {"learner": _by_seed(fit, "learner"), "supervisor": _by_seed(fit, "supervisor"), "pets": pets}
+                returns = {
+                    "learner": final_returns_by_seed(fit, "learner"),
+                    "supervisor": final_returns_by_seed(fit, "supervisor"),
+                    "pets": pets,
+                }
                 counts = [len(r) for side in returns.values() for r in side.values()]
                 goals = min(counts) if counts else 0
                 some = fit + [c for c in here if c["config"]["algo"] == "pets"]
@@ -139,7 +143,9 @@ def table_rows(cells: list[dict]) -> list[dict]:
                 }
                 for who, side in returns.items():
                     seeds = sorted(side)
-                    row["returns"][who] = describe(_matrix(side, seeds, goals), seeds) if seeds and goals else None
+                    row["returns"][who] = (
+                        describe(returns_matrix(side, seeds, goals), seeds) if seeds and goals else None
+                    )
                 if goals:
                     row["claims"] = _row_claims(returns, goals)
                 rows.append(row)
@@ -151,13 +157,13 @@ def _row_claims(returns: dict[str, dict[int, list[float]]], goals: int) -> dict:
     learner, supervisor, pets = (returns[w] for w in WHO)
     matched = sorted(set(learner) & set(pets))
     if matched:
-        a, b = _matrix(learner, matched, goals), _matrix(pets, matched, goals)
+        a, b = returns_matrix(learner, matched, goals), returns_matrix(pets, matched, goals)
         if b.mean() < 0:  # the ratio reads "at most 16% worse" for negative returns only
-            out["within"] = _claim(st.paired_ratio(a, b), 1 + WITHIN, False, matched, goals)
+            out["within"] = paired_claim(st.paired_ratio(a, b), 1 + WITHIN, False, matched, goals)
     both = sorted(set(learner) & set(supervisor))
     if both:
-        diff = st.paired_difference(_matrix(learner, both, goals), _matrix(supervisor, both, goals))
-        out["beats_supervisor"] = _claim(diff, 0.0, True, both, goals)
+        diff = st.paired_difference(returns_matrix(learner, both, goals), returns_matrix(supervisor, both, goals))
+        out["beats_supervisor"] = paired_claim(diff, 0.0, True, both, goals)
     return out
 
 
@@ -169,14 +175,14 @@ def mlp_claims(rows: list[dict], cells: list[dict]) -> list[dict]:
         if row["learner"] != "mlp":
             continue
         same = [c for c in finished if c["version"] == row["version"] and _task(c) == row["task"]]
-        mlp = _by_seed([c for c in same if _kind(c) == "mlp"], "learner")
-        linear = _by_seed([c for c in same if _kind(c) == "linear"], "learner")
+        mlp = final_returns_by_seed([c for c in same if _kind(c) == "mlp"], "learner")
+        linear = final_returns_by_seed([c for c in same if _kind(c) == "linear"], "learner")
         seeds = sorted(set(mlp) & set(linear))
         if not seeds:
             continue
         goals = min(len(v) for side in (mlp, linear) for s, v in side.items() if s in seeds)
-        diff = st.paired_difference(_matrix(mlp, seeds, goals), _matrix(linear, seeds, goals))
-        claim = _claim(diff, 0.0, True, seeds, goals)
+        diff = st.paired_difference(returns_matrix(mlp, seeds, goals), returns_matrix(linear, seeds, goals))
+        claim = paired_claim(diff, 0.0, True, seeds, goals)
         paper_mlp, paper_linear = PAPER_TABLE1.get((row["task"], "mlp")), PAPER_TABLE1.get((row["task"], "linear"))
         claim["paper"] = _paper_verdict(paper_mlp[0] > paper_linear[0]) if paper_mlp and paper_linear else None
         out.append({"version": row["version"], "task": row["task"], "section": row["section"], **claim})
@@ -263,27 +269,29 @@ def _late_mean(cells: list[dict], key: str, start: int) -> float | None:
 
 
 # ------------------------------------------------------------------------ rendering
-def _num(x: float | None, digits: int = 1) -> str:
+def format_number(x: float | None, digits: int = 1) -> str:
     return "—" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
 
 
-def _column(d: dict | None) -> str:
+def format_column(d: dict | None) -> str:
     if not d:
         return "—"
     iv = d["interval"]
-    return f"{_num(d['mean'])} ± {_num(d['std'])} [{_num(iv['low'])}, {_num(iv['high'])}]"
+    low, high = format_number(iv["low"]), format_number(iv["high"])
+    return f"{format_number(d['mean'])} ± {format_number(d['std'])} [{low}, {high}]"
 
 
-def _interval(iv: dict, digits: int = 2) -> str:
-    return f"{_num(iv['estimate'], digits)} [{_num(iv['low'], digits)}, {_num(iv['high'], digits)}]"
+def format_interval(iv: dict, digits: int = 2) -> str:
+    estimate, low, high = (format_number(iv[k], digits) for k in ("estimate", "low", "high"))
+    return f"{estimate} [{low}, {high}]"
 
 
-def _claim_cell(claim: dict | None, paper: str | None, digits: int = 2, all_seeds: list[int] | None = None) -> str:
+def format_claim(claim: dict | None, paper: str | None, digits: int = 2, all_seeds: list[int] | None = None) -> str:
     if not claim:
         return "—"
     seeds = "" if all_seeds is None or claim["seeds"] == all_seeds else f" (seeds {','.join(map(str, claim['seeds']))})"
     few = f" ({len(claim['seeds'])} < {MIN_SEEDS} seeds)" if len(claim["seeds"]) < MIN_SEEDS else ""
-    text = f"{_interval(claim['interval'], digits)}: **{claim['verdict']}**{few}{seeds}"
+    text = f"{format_interval(claim['interval'], digits)}: **{claim['verdict']}**{few}{seeds}"
     return text + (f" (paper: {paper})" if paper else "")
 
 
@@ -336,7 +344,7 @@ def render_table(rows: list[dict], cells: list[dict], baselines: dict | None = N
             seeds = learner["seeds"] if learner else (r["returns"]["pets"] or {}).get("seeds", 0)
             lines.append(
                 f"| {r['task']} | {r['learner'] or '—'} | {r['version']} | {seeds} × {r['goals']} | {paper} | "
-                + " | ".join(_column(r["returns"][w]) for w in WHO)
+                + " | ".join(format_column(r["returns"][w]) for w in WHO)
                 + " |"
             )
         fit_rows = [r for r in vrows if r["learner"]]
@@ -345,7 +353,8 @@ def render_table(rows: list[dict], cells: list[dict], baselines: dict | None = N
                 "",
                 "IQM of all seed × goal returns, learner / supervisor / PETS: "
                 + "; ".join(
-                    f"{r['task']} {r['learner']}: " + " / ".join(_num((r["returns"][w] or {}).get("iqm")) for w in WHO)
+                    f"{r['task']} {r['learner']}: "
+                    + " / ".join(format_number((r["returns"][w] or {}).get("iqm")) for w in WHO)
                     for r in fit_rows
                 )
                 + ".",
@@ -360,13 +369,13 @@ def render_table(rows: list[dict], cells: list[dict], baselines: dict | None = N
             within_paper = _paper_verdict(paper[0] / paper[2] < 1 + WITHIN) if paper else None
             beats_paper = _paper_verdict(paper[0] > paper[1]) if paper else None
             lines.append(
-                f"| {r['task']} | {r['learner']} | {_claim_cell(r['claims'].get('within'), within_paper)} | "
-                f"{_claim_cell(r['claims'].get('beats_supervisor'), beats_paper, 1)} |"
+                f"| {r['task']} | {r['learner']} | {format_claim(r['claims'].get('within'), within_paper)} | "
+                f"{format_claim(r['claims'].get('beats_supervisor'), beats_paper, 1)} |"
             )
         here = [m for m in mlp if m["section"] == section and m["version"] in versions]
         if here:
             lines += ["", "| task | MLP learner − linear learner > 0 |", "|---|---|"]
-            lines += [f"| {m['task']} | {_claim_cell(m, m.get('paper'), 1)} |" for m in here]
+            lines += [f"| {m['task']} | {format_claim(m, m.get('paper'), 1)} |" for m in here]
         agg = [a for a in aggregate if a["section"] == section]
         if agg:
             lines += [
@@ -380,7 +389,8 @@ def render_table(rows: list[dict], cells: list[dict], baselines: dict | None = N
                 "|---|---|---:|---:|",
             ]
             lines += [
-                f"| {a['learner']} | {', '.join(a['tasks'])} | {_interval(a['mean'])} | {_interval(a['iqm'])} |"
+                f"| {a['learner']} | {', '.join(a['tasks'])} | "
+                f"{format_interval(a['mean'])} | {format_interval(a['iqm'])} |"
                 for a in agg
             ]
         reg = [g for g in regret if g["version"] in versions]
@@ -401,13 +411,13 @@ def render_table(rows: list[dict], cells: list[dict], baselines: dict | None = N
             ]
             for g in reg:
                 growth = g["growth"]
-                rho = _interval(growth["rho"]) if "rho" in growth else "—"
-                avg = _interval(growth["average_regret"], 3) if "average_regret" in growth else "—"
-                inc = ", ".join(_num(x, 3) for x in growth.get("quarter_increments", [])) or "—"
+                rho = format_interval(growth["rho"]) if "rho" in growth else "—"
+                avg = format_interval(growth["average_regret"], 3) if "average_regret" in growth else "—"
+                inc = ", ".join(format_number(x, 3) for x in growth.get("quarter_increments", [])) or "—"
                 lines.append(
                     f"| {g['task']} | {g['learner']} | {','.join(map(str, g['seeds']))} | **{growth['verdict']}** | "
                     f"{rho} | {avg} | {inc} | {', '.join(g['per_seed']) or '—'} | "
-                    f"{_num(g['supervisor_change'], 2)} | {_num(g['noise_floor'], 2)} |"
+                    f"{format_number(g['supervisor_change'], 2)} | {format_number(g['noise_floor'], 2)} |"
                 )
         lines.append("")
     if not rows:

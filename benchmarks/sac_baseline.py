@@ -12,8 +12,8 @@ Writes ``--out`` (default ``benchmarks/results/control_suite/sac/<task>-s<seed>.
 ``python -m fitjax.study suite`` puts SAC beside FIT and PETS): the settings, the
 versions, and one row per evaluation with control steps, fitjax decisions (control steps /
 action repeat), wall-clock seconds since training started (compilation included) and the mean
-episode return. ``--quick``: a smoke run of the script. Needs the extra ``[playground]``
-(brax comes with it).
+episode return, rewritten after every evaluation (``finished`` turns true at the end).
+``--quick``: a smoke run of the script. Needs the extra ``[playground]`` (brax comes with it).
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ import time
 
 import _common as C
 from fitjax import envs
+from fitjax.runs import write_json_atomic
 
 
 def parse_args(argv=None):
@@ -108,7 +109,26 @@ def main(argv=None) -> int:
     config = registry.get_default_config(args.task)
     config.episode_length = task.episode_length
     make = lambda: registry.load(args.task, config=config, config_overrides={"impl": "jax"})
+    out = args.out or os.path.join(C.RESULTS, "control_suite", "sac", f"{args.task}-s{args.seed}.json")
+    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     rows, start = [], time.perf_counter()
+    record = {
+        "task": args.task,
+        "env": task.name,
+        "seed": args.seed,
+        "action_repeat": task.action_repeat,
+        "episode_length": task.episode_length,
+        "horizon": task.horizon,
+        "sac": {**settings, "network": network},
+        "machine": C.machine_info(),
+        "finished": False,
+        "curve": rows,
+    }
+
+    def save(**fields) -> None:
+        """The record so far, after every evaluation: a run stopped midway keeps its curve."""
+        record.update(fields, final_return=rows[-1]["return"], train_seconds=round(time.perf_counter() - start, 2))
+        write_json_atomic(out, record, indent=2)
 
     def progress(step, metrics):
         if "eval/episode_reward" not in metrics:
@@ -123,6 +143,7 @@ def main(argv=None) -> int:
             }
         )
         print(json.dumps(rows[-1]), flush=True)
+        save()
 
     sac.train(
         environment=make(),
@@ -135,23 +156,7 @@ def main(argv=None) -> int:
     if not rows:
         print("SAC finished without an evaluation", file=sys.stderr)
         return 1
-    out = args.out or os.path.join(C.RESULTS, "control_suite", "sac", f"{args.task}-s{args.seed}.json")
-    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-    record = {
-        "task": args.task,
-        "env": task.name,
-        "seed": args.seed,
-        "action_repeat": task.action_repeat,
-        "episode_length": task.episode_length,
-        "horizon": task.horizon,
-        "sac": {**settings, "network": network},
-        "machine": C.machine_info(),
-        "curve": rows,
-        "final_return": rows[-1]["return"],
-        "train_seconds": round(time.perf_counter() - start, 2),
-    }
-    with open(out, "w") as f:
-        json.dump(record, f, indent=2)
+    save(finished=True)
     print(
         f"SAC on {args.task}, seed {args.seed}: return {rows[-1]['return']:.1f} after {rows[-1]['control_steps']} "
         f"control steps ({rows[-1]['decisions']} decisions), {record['train_seconds']:.0f} s; wrote {out}"

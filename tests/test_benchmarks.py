@@ -465,3 +465,4 @@ def test_sac_baseline_quick(tmp_path):
     assert all(r["decisions"] == r["control_steps"] // 8 for r in result["curve"])
     assert all(math.isfinite(r["return"]) and r["seconds"] > 0 for r in result["curve"])
     assert result["final_return"] == result["curve"][-1]["return"] and result["machine"]["mujoco_mjx"]
+    assert result["finished"] is True and result["env"] == "playground:CartpoleSwingup"

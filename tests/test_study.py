@@ -457,11 +457,11 @@ def _write_suite_facts(out, tasks, seeds, zero=0.5):
         json.dump({"episodes": 5, "per_seed": per_seed}, f)
 
 
-def _sac_record(out, task, seed, curve):
+def _sac_record(out, task, seed, curve, finished=True):
     os.makedirs(os.path.join(out, "sac"), exist_ok=True)
     rows = [{"control_steps": n, "seconds": t, "return": r} for n, t, r in curve]
     with open(os.path.join(out, "sac", f"{task}-s{seed}.json"), "w") as f:
-        json.dump({"task": task, "env": task, "seed": seed, "curve": rows}, f)
+        json.dump({"task": task, "env": task, "seed": seed, "curve": rows, "finished": finished}, f)
 
 
 def test_suite_renders_returns_claims_and_sac_beside(tmp_path, no_task_builds):
@@ -475,6 +475,7 @@ def test_suite_renders_returns_claims_and_sac_beside(tmp_path, no_task_builds):
         _fake_cell(out, "cartpole", "pets", None, seed, {"pets": 890.0 + seed})
     for seed in (0, 1):  # SAC evaluated at 10k, 20k and 100k control steps
         _sac_record(out, "cartpole", seed, [(10_000, 5.0, 50.0), (20_000, 9.0, 150.0 + seed), (100_000, 40.0, 700.0)])
+    _sac_record(out, "other", 0, [(10_000, 5.0, 1.0)], finished=False)  # another task's: not in this row
     result = study.render_suite(out, ["cartpole"], seeds)
     assert result["cells"] == result["finished"] == 15
     table = open(os.path.join(out, study.SUITE_TABLE)).read()
@@ -510,6 +511,10 @@ def test_suite_claims_on_three_seeds_are_inconclusive_and_sac_may_be_missing(tmp
     claim = next(line for line in claims.splitlines() if line.startswith("| cartpole |"))
     assert claim.count("**inconclusive** (3 < 5 seeds)") == 2 and claim.count("—") == 3  # no MLP cells
     assert "no run" in table[table.index("### Beside SAC") :]
+    _sac_record(out, "cartpole", 0, [(10_000, 5.0, 50.0)], finished=False)  # a run stopped midway keeps its curve
+    study.render_suite(out, ["cartpole"], range(3))
+    table = open(os.path.join(out, study.SUITE_TABLE)).read()
+    assert "| 50.0 (10k, 5), seed(s) 0 stopped early |" in table
 
 
 def test_suite_cells_of_playground_tasks_and_their_folders(tmp_path):

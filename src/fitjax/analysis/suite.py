@@ -178,6 +178,7 @@ def _sac_beside(budget: dict, records: list[dict]) -> dict:
             "return": float(np.mean([r["curve"][-1]["return"] for r in records])),
             "control_steps": float(np.mean([r["curve"][-1]["control_steps"] for r in records])),
             "seconds": float(np.mean([r["curve"][-1]["seconds"] for r in records])),
+            "stopped": [r["seed"] for r in records if not r.get("finished", True)],
         },
     }
     for side, b in budget.items():
@@ -277,9 +278,11 @@ def render_table(rows: list[dict], facts: dict, baselines: dict | None = None) -
                 final = (r["returns"].get(who) or {}).get("mean")
                 at = sac.get(side, {})
                 end = sac.get("final")
-                end_text = (
-                    f"{fmt(end['return'])} ({_steps(end['control_steps'])}, {end['seconds']:.0f})" if end else "no run"
-                )
+                end_text = "no run"
+                if end:
+                    end_text = f"{fmt(end['return'])} ({_steps(end['control_steps'])}, {end['seconds']:.0f})"
+                    if end["stopped"]:
+                        end_text += f", seed(s) {','.join(map(str, end['stopped']))} stopped early"
                 lines.append(
                     f"| {r['task']} | {SIDES[side]} | {fmt(final)} | {_steps(b['control_steps'])} | "
                     f"{b['seconds']:.0f} | {fmt(at.get('control_steps'))} | {fmt(at.get('seconds'))} | {end_text} |"

@@ -543,3 +543,16 @@ def test_the_suite_refuses_an_unknown_task_before_any_job(tmp_path, capsys):
     argv = ["suite", "--out", str(tmp_path / "out"), "--runs-dir", str(tmp_path / "runs"), "--tasks", "nosuchtask"]
     assert study.main(argv) == 2
     assert "nosuchtask" in capsys.readouterr().err and not os.path.exists(tmp_path / "runs")
+
+
+def test_task_facts_are_read_once_and_cached(tmp_path, monkeypatch):
+    out = str(tmp_path)
+    facts = study.task_facts(out, ["cartpole"])  # a built-in task: one decision is one control step
+    horizon = study.envs.make("cartpole").horizon
+    assert facts == {"cartpole": {"horizon": horizon, "action_repeat": 1, "episode_length": horizon}}
+
+    def refuse(name, *args, **kwargs):
+        raise AssertionError(f"built {name!r} again")
+
+    monkeypatch.setattr(study.envs, "make", refuse)
+    assert study.task_facts(out, ["cartpole"]) == facts

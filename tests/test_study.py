@@ -493,6 +493,8 @@ def test_suite_renders_returns_claims_and_sac_beside(tmp_path, no_task_builds):
     # last evaluation within 11200 steps is at 10k (50), within 8 s at 5 s (50), at its end 700
     fit = next(line for line in side.splitlines() if line.startswith("| cartpole | FIT linear learner"))
     assert "| 101.0 | 11k | 8 | 50.0 | 50.0 | 700.0 (100k, 40) |" in fit
+    assert "- cartpole, at 11k control steps: PETS (892.0) > FIT MLP learner (881.0) > FIT linear learner " in side
+    assert "- cartpole, in 8 s: FIT linear learner (101.0) beats SAC (50.0)." in side
     assert os.path.getsize(os.path.join(out, study.SUITE_FIGURE)) > 10_000
     summary = json.load(open(os.path.join(out, "summary.json")))
     assert len(summary) == 15 and summary[0]["regret_final"] is not None

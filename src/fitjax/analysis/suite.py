@@ -287,10 +287,42 @@ def render_table(rows: list[dict], facts: dict, baselines: dict | None = None) -
                     f"| {r['task']} | {SIDES[side]} | {fmt(final)} | {_steps(b['control_steps'])} | "
                     f"{b['seconds']:.0f} | {fmt(at.get('control_steps'))} | {fmt(at.get('seconds'))} | {end_text} |"
                 )
+        plain = [line for r in here for line in who_wins(r)]
+        if plain:
+            lines += ["", "Which wins (means over seeds, beside each other; not a paired test):", ""] + plain
         lines.append("")
     if not rows:
         lines.append("No cell has finished yet.")
     return "\n".join(lines) + "\n"
+
+
+def who_wins(row: dict) -> list[str]:
+    """One line per comparison of a row: the sides ranked at equal environment steps (FIT and PETS
+    collect the same steps per iteration; SAC at those steps), and each side against SAC at its
+    own wall-clock."""
+    finals = {}
+    for side in row["budget"]:
+        d = row["returns"].get("pets" if side == "pets" else f"{side}_learner")
+        if d:
+            finals[SIDES[side]] = d["mean"]
+    if not finals:
+        return []
+    sac = row["sac"]
+    fewest = min(row["budget"], key=lambda side: row["budget"][side]["control_steps"])
+    steps = row["budget"][fewest]["control_steps"]
+    ranked = dict(finals)
+    if sac and sac.get(fewest, {}).get("control_steps") is not None:
+        ranked["SAC"] = sac[fewest]["control_steps"]  # by the fewest steps any side used
+    order = " > ".join(f"{name} ({value:.1f})" for name, value in sorted(ranked.items(), key=lambda kv: -kv[1]))
+    lines = [f"- {row['task']}, at {_steps(steps)} control steps: {order}."]
+    for side, b in row["budget"].items():
+        name, mine = SIDES[side], finals.get(SIDES[side])
+        theirs = sac.get(side, {}).get("seconds") if sac else None
+        if mine is None or theirs is None:
+            continue
+        verdict = "beats" if mine > theirs else "does not beat"
+        lines.append(f"- {row['task']}, in {b['seconds']:.0f} s: {name} ({mine:.1f}) {verdict} SAC ({theirs:.1f}).")
+    return lines
 
 
 def _mean_curve(points: list[dict[float, float]]):

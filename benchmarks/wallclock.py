@@ -49,36 +49,11 @@ import sys
 
 import numpy as np
 
-from fitjax.runs import read_metrics, return_on_first_episodes
+from fitjax.runs import EVALUATION_KEYS, read_metrics, return_on_first_episodes, training_seconds
 
 TOLERANCES = (0.05, 0.16)
 CONSECUTIVE = 2  # evaluations in a row at or above a target: a sustained crossing
 DISTIL = "distil"  # the cell-name variant of a distillation run
-
-
-EVALUATION_KEYS = ("supervisor_return", "pets_return")  # the MPC evaluations inside a step
-WINDOW = 5
-
-
-TRAINING_EPISODE_KEY = "supervisor_rollout_return"  # FIT's own supervisor episode: training, kept
-
-
-def training_seconds(rows: list[dict]) -> np.ndarray:
-    """Each iteration's seconds with the MPC evaluation taken out: an evaluating iteration
-    gets the median of the non-evaluating ones within ``WINDOW`` iterations of it that did the
-    same training (with or without a supervisor episode of ``supervisor_rollouts_every``, with
-    the same label CEM iterations under a label schedule; the nearest such ones when none is
-    that close)."""
-    raw = np.asarray([float(r.get("seconds") or 0.0) for r in rows])
-    evaluating = np.asarray([any(r.get(k) is not None for k in EVALUATION_KEYS) for r in rows])
-    training = [(r.get(TRAINING_EPISODE_KEY) is not None, r.get("label_cem_iterations")) for r in rows]
-    out = raw.copy()
-    for i in np.nonzero(evaluating)[0]:
-        alike = [j for j in range(len(rows)) if not evaluating[j] and training[j] == training[i]]
-        near = [j for j in alike if abs(j - i) <= WINDOW] or sorted(alike, key=lambda j: abs(j - i))[:2]
-        if near:
-            out[i] = float(np.median(raw[near]))
-    return out
 
 
 def curve(

@@ -467,6 +467,8 @@ def test_versions_record_the_git_commit_and_never_fail(tmp_path, monkeypatch):
     _git(pkg, "commit", "-q", "-m", "x")
     sha = _git(pkg, "rev-parse", "HEAD")
     assert runs.git_state(str(pkg)) == {"fitjax-commit": sha, "fitjax-tree": "clean"}
+    (pkg / "results.json").write_text("{}")  # untracked: what a study writes as it runs
+    assert runs.git_state(str(pkg)) == {"fitjax-commit": sha, "fitjax-tree": "clean"}
     (pkg / "__init__.py").write_text("x = 1\n")
     assert runs.git_state(str(pkg)) == {"fitjax-commit": sha, "fitjax-tree": "dirty"}
 

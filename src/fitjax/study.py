@@ -78,7 +78,15 @@ from fitjax.runs import (
 from fitjax.runs.plotting import robust_lower_limit
 from fitjax.supervisor.presets import PRESETS
 
-COMPACT_FILES = ("metrics.jsonl", "config.json", "versions.json", "summary.json", "evaluation.json", "regret.json")
+COMPACT_FILES = (
+    "metrics.jsonl",
+    "config.json",
+    "versions.json",
+    "summary.json",
+    "evaluation.json",
+    "regret.json",
+    "compile.json",
+)
 BASELINES_FILE = "baselines.json"
 TASKS_FILE = "tasks.json"
 SUITE_TABLE, SUITE_FIGURE = "suite.md", "curves.png"
@@ -279,6 +287,7 @@ def load_cell(folder: str) -> dict | None:
     versions_path = os.path.join(folder, "versions.json")
     versions = _read_json(versions_path) if os.path.exists(versions_path) else {}
     regret_path = os.path.join(folder, "regret.json")
+    compile_path = os.path.join(folder, "compile.json")
     metrics = read_metrics(folder)
     goals = saved["config"].get("eval_supervisor_episodes", 3)
     for r in metrics:
@@ -291,6 +300,7 @@ def load_cell(folder: str) -> dict | None:
         "summary": _read_json(os.path.join(folder, "summary.json")),
         "metrics": metrics,
         "regret": _read_json(regret_path) if os.path.exists(regret_path) else None,
+        "compile": _read_json(compile_path) if os.path.exists(compile_path) else None,
         "version": version_key(saved["config"], versions),
         "algorithm": versions.get("fitjax-algorithm", "?"),
         "commit": versions.get("fitjax-commit", "unknown"),

@@ -18,9 +18,12 @@ The rules are fixed before any cell is read, as Table 1's (:mod:`fitjax.analysis
 * **Environment steps** are the control steps of the transitions a cell collected (the random
   start rollouts and one episode per iteration: the model's transitions times the action
   repeat); evaluation episodes count for no method.
+* **Wall-clock** is training time: a cell's compilation before its first iteration
+  (``compile.json``'s ``ready``) plus its iterations with the MPC evaluations taken out
+  (:func:`fitjax.runs.training_seconds`; they are measurement, and FIT's and PETS's cost minutes);
+  SAC's seconds run from its start, compilation and brax's cheap policy evaluations included.
 * **SAC at equal steps** is its last evaluation at or before a cell's environment steps; **at
-  equal wall-clock**, its last evaluation at or before the cell's training seconds (FIT's and
-  PETS's include compilation and their evaluations, SAC's its compilation and evaluations).
+  equal wall-clock**, its last evaluation at or before the cell's training seconds.
   SAC's evaluation (brax's evaluator: deterministic actions, random initial states) is not
   FIT's (fixed initial states); both are mean episode returns of the same task, episode length
   and action repeat.
@@ -36,6 +39,7 @@ import numpy as np
 
 from fitjax.analysis import statistics as st
 from fitjax.analysis import table1
+from fitjax.runs import training_seconds
 
 WITHIN = 1.0 - table1.WITHIN  # positive returns: the learner reaches at least 84% of PETS
 FIT_KINDS = ("linear", "mlp")
@@ -60,10 +64,12 @@ def environment_steps(cell: dict, action_repeat: int) -> list[tuple[int, int]]:
 
 
 def elapsed_seconds(cell: dict) -> dict[int, float]:
-    """Wall-clock seconds of training at the end of each iteration."""
-    total, out = 0.0, {}
-    for r in sorted(cell["metrics"], key=lambda r: r["iteration"]):
-        total += r.get("seconds") or 0.0
+    """Seconds of training (module docstring) at the end of each iteration."""
+    rows = sorted(cell["metrics"], key=lambda r: r["iteration"])
+    total = float((cell.get("compile") or {}).get("ready", 0.0))
+    out = {}
+    for r, seconds in zip(rows, training_seconds(rows)):
+        total += float(seconds)
         out[r["iteration"]] = total
     return out
 
@@ -163,7 +169,7 @@ def _budgets(cells: list[dict], repeat: int) -> dict:
         steps = [environment_steps(c, repeat) for c in group]
         steps = [s[-1][1] for s in steps if s]
         if steps:
-            seconds = [c["summary"].get("train_seconds") or 0.0 for c in group]
+            seconds = [max(elapsed_seconds(c).values()) for c in group]
             out[side] = {"control_steps": float(np.mean(steps)), "seconds": float(np.mean(seconds))}
     return out
 

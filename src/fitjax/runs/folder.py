@@ -161,7 +161,9 @@ def lock_run(run_dir: str) -> Iterator[str]:
 def git_state(directory: str | None = None) -> dict[str, str]:
     """``fitjax-commit`` (``git rev-parse HEAD``) and ``fitjax-tree`` (``clean``/``dirty``) of
     the git checkout holding ``directory`` (default: this package's source), or ``unknown``
-    for both when it is not a git checkout of fitjax or git is missing. Never raises."""
+    for both when it is not a git checkout of fitjax or git is missing. ``dirty``: a tracked file
+    differs from the commit; untracked files (the results a study writes as it runs) do not
+    count. Never raises."""
     import subprocess
 
     directory = directory or os.path.dirname(os.path.abspath(__file__))
@@ -181,7 +183,7 @@ def git_state(directory: str | None = None) -> dict[str, str]:
     if git("ls-files", "--error-unmatch", "--", "__init__.py") is None:
         return unknown
     commit = (git("rev-parse", "HEAD") or "").strip()
-    status = git("status", "--porcelain")
+    status = git("status", "--porcelain", "--untracked-files=no")
     if not commit:
         return unknown
     tree = "unknown" if status is None else ("dirty" if status.strip() else "clean")
@@ -513,3 +515,31 @@ def format_final(summary: dict[str, Any]) -> str:
             f"episodes): return {r['return_mean']:.1f}{std}{dist}"
         )
     return "\n".join(lines) or "final: no evaluation ran"
+
+
+# The MPC evaluations a metrics row may hold (measurement, not training), and how far around an
+# evaluating iteration training_seconds looks for iterations that trained alike.
+EVALUATION_KEYS = ("supervisor_return", "pets_return")
+TRAINING_WINDOW = 5
+
+
+TRAINING_EPISODE_KEY = "supervisor_rollout_return"  # FIT's own supervisor episode: training, kept
+
+
+def training_seconds(rows: list[dict]) -> np.ndarray:
+    """Each iteration's seconds with the MPC evaluations taken out (an estimate: the driver times
+    an iteration's step and evaluations together): an evaluating iteration
+    gets the median of the non-evaluating ones within ``TRAINING_WINDOW`` iterations of it that did the
+    same training (with or without a supervisor episode of ``supervisor_rollouts_every``, with
+    the same label CEM iterations under a label schedule; the nearest such ones when none is
+    that close)."""
+    raw = np.asarray([float(r.get("seconds") or 0.0) for r in rows])
+    evaluating = np.asarray([any(r.get(k) is not None for k in EVALUATION_KEYS) for r in rows])
+    training = [(r.get(TRAINING_EPISODE_KEY) is not None, r.get("label_cem_iterations")) for r in rows]
+    out = raw.copy()
+    for i in np.nonzero(evaluating)[0]:
+        alike = [j for j in range(len(rows)) if not evaluating[j] and training[j] == training[i]]
+        near = [j for j in alike if abs(j - i) <= TRAINING_WINDOW] or sorted(alike, key=lambda j: abs(j - i))[:2]
+        if near:
+            out[i] = float(np.median(raw[near]))
+    return out

@@ -375,7 +375,14 @@ def render_figure(cells: list[dict], facts: dict, sac: list[dict], path: str, ba
             ax = axes[i][j]
             for kind, who, label, color, ls in styles:
                 group = [c for c in finished if _task(c) == task and _kind(c) == kind]
-                curve = _mean_curve([cell_curve(c, who, repeat, axis) for c in group]) if group else None
+                curves = [cell_curve(c, who, repeat, axis) for c in group]
+                if axis == "seconds":  # each seed's seconds are its own: drawn alone
+                    for k, points in enumerate(p for p in curves if p):
+                        xs = sorted(points)
+                        name = f"{label}, each seed ({len(group)})" if k == 0 else None
+                        ax.plot(xs, [points[x] for x in xs], color=color, ls=ls, lw=1, alpha=0.7, label=name)
+                    continue
+                curve = _mean_curve(curves) if group else None
                 if curve is None:
                     continue
                 x, mean, lo, hi = curve
@@ -384,8 +391,8 @@ def render_figure(cells: list[dict], facts: dict, sac: list[dict], path: str, ba
             runs = [r for r in sac if sac_task(r) == task]
             if runs:
                 key = "control_steps" if axis == "steps" else "seconds"
-                if axis == "steps":
-                    points = [{row[key]: row["return"] for row in r["curve"]} for r in runs]
+                if axis == "steps":  # a log axis: SAC's evaluation before any step is left out
+                    points = [{row[key]: row["return"] for row in r["curve"] if row[key] > 0} for r in runs]
                     curve = _mean_curve(points)
                 else:  # seconds differ between seeds: each seed drawn alone
                     curve = None
@@ -401,7 +408,7 @@ def render_figure(cells: list[dict], facts: dict, sac: list[dict], path: str, ba
                 ax.axhline(baselines[task], color="gray", ls=":", lw=1, label="zero action")
             ax.set_xscale("log" if axis == "steps" and runs else "linear")
             ax.set_xlabel("control steps collected" if axis == "steps" else "training wall-clock (s)")
-            ax.set_ylabel("return (mean over seeds, 95% band)")
+            ax.set_ylabel("return (mean over seeds, 95% band)" if axis == "steps" else "return (each seed)")
             ax.set_title(task)
             ax.grid(alpha=0.3)
             ax.legend(fontsize=7)

@@ -6,7 +6,7 @@ Playground's control suite.
         [--seeds-per-job N] [--runs-dir runs/table1] [--regret-states 30] [--no-pets]
         [--render-only] [-- EXTRA TRAIN.PY SETTINGS]
     python -m fitjax.study suite --out benchmarks/results/control_suite [--tasks playground:CartpoleSwingup ...]
-        [--seeds 0 1 2] [--final-episodes 10] [--iterations 30] [...as table1, without the regret]
+        [--seeds 0 1 2] [--final-episodes 10] [--iterations 20] [...as table1, without the regret]
 
 One *cell* per task x {FIT linear, FIT MLP, PETS} x seed, each an ordinary run folder
 (``runs-dir/<cell>``, with checkpoints: resume, evaluate and plot it like any run). A cell
@@ -871,7 +871,7 @@ def build_parser() -> argparse.ArgumentParser:
         "(final returns, paired claims, SAC at equal steps and wall-clock) and curves.png, from cells that "
         "run, resume and skip as Table 1's. SAC records (benchmarks/sac_baseline.py) go in OUT/sac/.",
     )
-    _add_cell_arguments(s, "control_suite", SUITE_TASKS, None, range(3), 10, 30)
+    _add_cell_arguments(s, "control_suite", SUITE_TASKS, None, range(3), 10, 20)
     s.set_defaults(regret=False, regret_states=0)
     return p
 

@@ -800,7 +800,7 @@ def run_cells(cells: list[Cell], args, extra: list[str], target: Callable = run_
     return 1 if failures else 0
 
 
-# The control-suite study's tasks: PETS solves each within a CPU budget from a learned reward.
+# The control-suite study's default tasks (whose cells are committed: benchmarks/results/control_suite).
 SUITE_TASKS = ("playground:CartpoleSwingup", "playground:ReacherEasy", "playground:PendulumSwingup")
 
 

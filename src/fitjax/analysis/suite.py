@@ -46,14 +46,6 @@ FIT_KINDS = ("linear", "mlp")
 SAC_DIR = "sac"
 
 
-def _task(cell: dict) -> str:
-    return cell["config"]["env"]
-
-
-def _kind(cell: dict) -> str | None:
-    return cell["config"]["learner"]["kind"] if cell["config"]["algo"] == "fit" else None
-
-
 def environment_steps(cell: dict, action_repeat: int) -> list[tuple[int, int]]:
     """``(iteration, control steps collected by then)`` for each metrics row that says."""
     return [
@@ -106,12 +98,12 @@ def suite_rows(cells: list[dict], facts: dict, sac: list[dict] | None = None) ->
     rows = []
     for version in sorted({c["version"] for c in finished}):
         group = [c for c in finished if c["version"] == version]
-        for task in sorted({_task(c) for c in group}):
-            here = [c for c in group if _task(c) == task]
+        for task in sorted({table1.cell_task(c) for c in group}):
+            here = [c for c in group if table1.cell_task(c) == task]
             pets_cells = [c for c in here if c["config"]["algo"] == "pets"]
             sides = {"pets": table1.final_returns_by_seed(pets_cells, "pets")}
             for kind in FIT_KINDS:
-                fit = [c for c in here if _kind(c) == kind]
+                fit = [c for c in here if table1.cell_learner(c) == kind]
                 sides[f"{kind}_learner"] = table1.final_returns_by_seed(fit, "learner")
                 sides[f"{kind}_supervisor"] = table1.final_returns_by_seed(fit, "supervisor")
             counts = [len(r) for side in sides.values() for r in side.values()]
@@ -165,7 +157,7 @@ def _budgets(cells: list[dict], repeat: int) -> dict:
     """Per side (``linear``, ``mlp``, ``pets``): mean control steps and training seconds at the end."""
     out = {}
     for side in (*FIT_KINDS, "pets"):
-        group = [c for c in cells if (_kind(c) or "pets") == side]
+        group = [c for c in cells if (table1.cell_learner(c) or "pets") == side]
         steps = [environment_steps(c, repeat) for c in group]
         steps = [s[-1][1] for s in steps if s]
         if steps:
@@ -360,7 +352,7 @@ def render_figure(cells: list[dict], facts: dict, sac: list[dict], path: str, ba
 
     baselines = baselines or {}
     finished = [c for c in cells if c["summary"].get("finished")]
-    tasks = sorted({_task(c) for c in finished})
+    tasks = sorted({table1.cell_task(c) for c in finished})
     fig, axes = plt.subplots(2, max(len(tasks), 1), figsize=(5.2 * max(len(tasks), 1), 8), squeeze=False)
     styles = (
         ("linear", "learner", "FIT linear: learner", "C0", "-"),
@@ -374,7 +366,7 @@ def render_figure(cells: list[dict], facts: dict, sac: list[dict], path: str, ba
         for i, axis in enumerate(("steps", "seconds")):
             ax = axes[i][j]
             for kind, who, label, color, ls in styles:
-                group = [c for c in finished if _task(c) == task and _kind(c) == kind]
+                group = [c for c in finished if table1.cell_task(c) == task and table1.cell_learner(c) == kind]
                 curves = [cell_curve(c, who, repeat, axis) for c in group]
                 if axis == "seconds":  # each seed's seconds are its own: drawn alone
                     for k, points in enumerate(p for p in curves if p):

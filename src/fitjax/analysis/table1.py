@@ -57,11 +57,13 @@ def final_episode_returns(cell: dict, who: str) -> list[float] | None:
     return [float(x) for x in returns]
 
 
-def _task(cell: dict) -> str:
+def cell_task(cell: dict) -> str:
+    """A cell's task name."""
     return cell["config"]["env"]
 
 
-def _kind(cell: dict) -> str | None:
+def cell_learner(cell: dict) -> str | None:
+    """A FIT cell's learner kind; None for PETS."""
     return cell["config"]["learner"]["kind"] if cell["config"]["algo"] == "fit" else None
 
 
@@ -116,12 +118,12 @@ def table_rows(cells: list[dict]) -> list[dict]:
     rows = []
     for version in sorted({c["version"] for c in finished}):
         group = [c for c in finished if c["version"] == version]
-        for task in sorted({_task(c) for c in group}, key=lambda t: (t != "reacher", t)):
-            here = [c for c in group if _task(c) == task]
+        for task in sorted({cell_task(c) for c in group}, key=lambda t: (t != "reacher", t)):
+            here = [c for c in group if cell_task(c) == task]
             pets = final_returns_by_seed([c for c in here if c["config"]["algo"] == "pets"], "pets")
-            kinds = sorted({_kind(c) for c in here if c["config"]["algo"] == "fit"})
+            kinds = sorted({cell_learner(c) for c in here if c["config"]["algo"] == "fit"})
             for kind in kinds or ([None] if pets else []):
-                fit = [c for c in here if c["config"]["algo"] == "fit" and _kind(c) == kind]
+                fit = [c for c in here if c["config"]["algo"] == "fit" and cell_learner(c) == kind]
                 returns = {
                     "learner": final_returns_by_seed(fit, "learner"),
                     "supervisor": final_returns_by_seed(fit, "supervisor"),
@@ -174,9 +176,9 @@ def mlp_claims(rows: list[dict], cells: list[dict]) -> list[dict]:
     for row in rows:
         if row["learner"] != "mlp":
             continue
-        same = [c for c in finished if c["version"] == row["version"] and _task(c) == row["task"]]
-        mlp = final_returns_by_seed([c for c in same if _kind(c) == "mlp"], "learner")
-        linear = final_returns_by_seed([c for c in same if _kind(c) == "linear"], "learner")
+        same = [c for c in finished if c["version"] == row["version"] and cell_task(c) == row["task"]]
+        mlp = final_returns_by_seed([c for c in same if cell_learner(c) == "mlp"], "learner")
+        linear = final_returns_by_seed([c for c in same if cell_learner(c) == "linear"], "learner")
         seeds = sorted(set(mlp) & set(linear))
         if not seeds:
             continue
@@ -237,8 +239,12 @@ def regret_rows(cells: list[dict]) -> list[dict]:
     (mean f_i over the second half of the run) beside its label-noise floor."""
     out = []
     fit = [c for c in cells if c["summary"].get("finished") and c["config"]["algo"] == "fit" and c.get("regret")]
-    for key in sorted({(c["version"], _task(c), _kind(c)) for c in fit}, key=lambda k: (k[1] != "reacher", k)):
-        group = sorted((c for c in fit if (c["version"], _task(c), _kind(c)) == key), key=lambda c: c["seed"])
+
+    def key_of(c):
+        return c["version"], cell_task(c), cell_learner(c)
+
+    for key in sorted({key_of(c) for c in fit}, key=lambda k: (k[1] != "reacher", k)):
+        group = sorted((c for c in fit if key_of(c) == key), key=lambda c: c["seed"])
         n = group[0]["regret"]["n"]
         same = [c for c in group if c["regret"]["n"] == n]
         curves = np.asarray([c["regret"]["regret"] for c in same], np.float64)
